@@ -1,0 +1,86 @@
+"""The plant interface: what a simulated rig and a real rig both provide (SPEC 3, 4).
+
+A plant is stepped at the control period ``Ts``. At sample ``t_k`` the
+caller hands it the mode commanded at ``t_k`` (and, for VC, the pump
+switch ``S_p``); the plant advances to ``t_{k+1}`` and returns the
+measurement a real rig would deliver then. Actuation delays
+(``Timing.d_sw + Timing.d_hw`` samples) are the plant's business: a mode
+commanded at ``t_k`` is physically in force from ``t_k + d*Ts``.
+
+Implementations: :class:`pneumpc.plant.DPCPlant`, :class:`pneumpc.plant.VCPlant`
+(simulated digital twins); a hardware backend implements the same class.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import ClassVar
+
+from pneumpc.params import SystemParams
+
+__all__ = ["Measurement", "Plant"]
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """What the controller reads at one sample (SPEC 3).
+
+    Attributes
+    ----------
+    t : float
+        Sample time [s].
+    y : float
+        Carriage position, encoder-quantised [m].
+    pa, pb : float
+        Chamber pressures after the 5 Hz RC filters [Pa, absolute].
+    pt : float
+        Tank pressure [Pa, absolute]; NaN for DPC (no tank).
+    n_a, n_b : float
+        Motor speeds of pumps A and B [RPM].
+    """
+
+    t: float
+    y: float
+    pa: float
+    pb: float
+    pt: float
+    n_a: float
+    n_b: float
+
+
+class Plant(abc.ABC):
+    """A DPC or VC rig, simulated or real, stepped at ``Ts``."""
+
+    circuit: ClassVar[str]  # "DPC" or "VC"
+    params: SystemParams
+
+    @abc.abstractmethod
+    def reset(self, **initial: float) -> Measurement:
+        """Put the rig in its initial state and return the first measurement."""
+
+    @abc.abstractmethod
+    def step(self, mode: int, pump_on: bool = False) -> Measurement:
+        """Command ``mode`` (1..5) and, for VC, the pump switch at ``t_k``;
+        advance to ``t_{k+1}`` and return the measurement there."""
+
+    @property
+    @abc.abstractmethod
+    def time(self) -> float:
+        """Current time ``t_k`` [s]."""
+
+    @abc.abstractmethod
+    def energy(self) -> dict[str, float]:
+        """Electrical energy used since reset [J].
+
+        Keys: ``pump_A``, ``pump_B``, ``CV1``, ``CV2``, ``EV1``, ``EV2``,
+        and the sums ``pump``, ``valve``, ``system``.
+        """
+
+    @abc.abstractmethod
+    def true_state(self) -> dict[str, float]:
+        """The unmeasured truth (simulated plants; a real rig returns what it can).
+
+        Keys at least: ``t`` [s], ``y`` [m], ``v`` [m/s], ``pa``, ``pb``,
+        ``pt`` [Pa], ``n_a``, ``n_b`` [RPM].
+        """
