@@ -26,7 +26,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import tomli_w
 
@@ -266,7 +266,7 @@ PUMP_B_POWER = (-5.88e-22, 0.26, 0.07, 3.80e-21, -1.43e-21, 2.52, -1.61, -1.38, 
 # Calibrated normalisation bounds (docs/assumptions.md, pneumpc.models.pump.power_bound_for_peak).
 N_MAX_RPM = 4700.0
 P_MAX_PA = 500e3
-POWER_MAX_W = 155.53480599417284  # pump A peaks at 130 W over 0-4300 RPM, 101-450 kPa
+POWER_MAX_W = 155.53466373319108  # pump A peaks at exactly 130 W over 0-4300 RPM, 101-450 kPa
 
 
 @dataclass(frozen=True)
@@ -447,7 +447,13 @@ def _build(cls: type, data: Mapping[str, Any], path: str, base: Any) -> Any:
             kwargs[name] = v
         else:
             kwargs[name] = float(v) if isinstance(v, int) and not isinstance(v, bool) else v
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except PneumpcConfigError as exc:
+        if not path:
+            raise
+        # name the section too: "ValveParams.b" alone does not say which valve
+        raise PneumpcConfigError(f"{path}: {exc}") from None
 
 
 def params_from_dict(data: Mapping[str, Any], base: SystemParams | None = None) -> SystemParams:
@@ -484,12 +490,29 @@ def _parse_scalar(text: str) -> Any:
         return text
 
 
-def with_overrides(params: SystemParams, overrides: Mapping[str, Any]) -> SystemParams:
+def with_overrides(
+    params: SystemParams, overrides: Mapping[str, Any] | Iterable[str] | str
+) -> SystemParams:
     """Return a copy with dotted-key overrides applied, e.g. ``{"geometry.M": 2.0}``.
 
-    String values are parsed as TOML literals (``"2.0"``, ``"[1, 2]"``), so
-    command-line ``KEY=VALUE`` pairs can be passed directly.
+    ``overrides`` is a mapping of dotted keys to values, or command-line
+    ``"KEY=VALUE"`` strings (one string or a sequence of them, split at the
+    first ``=``). String values are parsed as TOML literals (``"2.0"``,
+    ``"[1, 2]"``, ``"nan"``); anything else stays a string and is rejected
+    by validation.
     """
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    if not isinstance(overrides, Mapping):
+        pairs: dict[str, Any] = {}
+        for item in overrides:
+            if not isinstance(item, str) or "=" not in item:
+                raise PneumpcConfigError(
+                    f"override {item!r} must have the form KEY=VALUE, e.g. geometry.M=2.0"
+                )
+            k, _, v = item.partition("=")
+            pairs[k.strip()] = v.strip()
+        overrides = pairs
     nested: dict[str, Any] = {}
     for key, value in overrides.items():
         parts = str(key).split(".")

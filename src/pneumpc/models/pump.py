@@ -40,7 +40,7 @@ def pump_flow_kernel(speed_rpm, p_out, coeffs, n_min, n_max, P_min, P_max):  # p
     """Pump mass flow [kg/s] at ``speed_rpm`` [RPM] and outlet pressure ``p_out`` [Pa].
 
     ``mdot = max(0, m*(n*, P*)) * (P_max - P_min) / 100`` (SPEC 2.6); exactly
-    zero at or below ``n_min`` (decision D3: the fit is constrained to zero
+    zero at or below ``n_min`` (docs/decisions.md D-F1: the fit is constrained to zero
     at zero speed, its ~1e-22 residue terms are not physical flow).
     """
     if speed_rpm <= n_min:
@@ -55,7 +55,7 @@ def pump_flow_kernel(speed_rpm, p_out, coeffs, n_min, n_max, P_min, P_max):  # p
 def pump_power_kernel(speed_rpm, p_out, coeffs, n_min, n_max, P_min, P_max, w_min, w_max):  # pragma: no cover
     """Pump electrical power [W]: ``p*(n*, P*) * (p_max - p_min) + p_min`` (SPEC 2.6).
 
-    Equal to ``p_min`` at or below ``n_min`` (the motor is off; decision D3).
+    Equal to ``p_min`` at or below ``n_min`` (the motor is off; docs/decisions.md D-F1).
     """
     if speed_rpm <= n_min:
         return w_min
@@ -229,10 +229,26 @@ def power_bound_for_peak(
     float
         ``p_max`` [W].
     """
-    n = np.linspace(*speed_range_rpm, grid)
-    P = np.linspace(*pressure_range_Pa, grid)
-    nn, PP = np.meshgrid(n, P)
-    ns = (nn - pump.n_min) / (pump.n_max - pump.n_min)
-    Ps = (PP - pump.P_min) / (pump.P_max - pump.P_min)
-    peak_star = float(np.max(poly9(np.asarray(pump.power_coeffs), ns, Ps)))
+    from scipy.optimize import minimize
+
+    c = np.asarray(pump.power_coeffs, dtype=np.float64)
+    lo = np.array([speed_range_rpm[0], pressure_range_Pa[0]])
+    hi = np.array([speed_range_rpm[1], pressure_range_Pa[1]])
+
+    def p_star(x: np.ndarray) -> np.ndarray:  # x = (n, P) scaled to [0, 1] over the range
+        n = lo[0] + x[..., 0] * (hi[0] - lo[0])
+        P = lo[1] + x[..., 1] * (hi[1] - lo[1])
+        ns = (n - pump.n_min) / (pump.n_max - pump.n_min)
+        Ps = (P - pump.P_min) / (pump.P_max - pump.P_min)
+        return poly9(c, ns, Ps)
+
+    # coarse grid for the basin, then a bounded polish: the peak can be interior
+    g = np.linspace(0.0, 1.0, grid)
+    xx = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1)
+    vals = p_star(xx)
+    i, j = np.unravel_index(np.argmax(vals), vals.shape)
+    res = minimize(lambda x: -float(p_star(x)), x0=np.array([g[i], g[j]]),
+                   bounds=[(0.0, 1.0), (0.0, 1.0)], method="L-BFGS-B",
+                   options={"ftol": 1e-15, "gtol": 1e-12})
+    peak_star = max(float(vals[i, j]), -float(res.fun))
     return pump.p_min + (peak_W - pump.p_min) / peak_star
