@@ -1,0 +1,274 @@
+"""Motor speed ARX identification (SPEC 8, SPEC 2.6).
+
+Model (the sign convention of :class:`~pneumpc.params.ARXParams`)::
+
+    n[k] = a1 n[k-1] + ... + a_na n[k-na] + b0 u[k-d] + ... + b_{nb-1} u[k-d-nb+1]
+
+For given orders ``(na, nb, d)`` the coefficients are the linear least
+squares solution of the one-step equation (:func:`scipy.linalg.lstsq`).
+Orders and delay are chosen by *validation fit*: every candidate on the
+grid is fitted on the first part of the record and scored by its
+9-step-ahead fit percentage on the rest; among the candidates within
+``tol_fp`` percentage points of the best, the one with the fewest
+coefficients (then the better score) wins. The chosen structure is then
+refitted on the whole record.
+
+Fit percentage of a k-step-ahead prediction ``n^`` (SPEC 8)::
+
+    FP = (1 - ||n - n^|| / ||n - mean(n)||) * 100 %
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.linalg import lstsq
+
+from pneumpc.errors import PneumpcInputError
+from pneumpc.ident._data import as_frame, columns, sample_period
+from pneumpc.params import ARXParams
+
+__all__ = ["ARX_COLUMNS", "ARXFit", "fit_arx_orders", "fit_arx", "k_step_predict", "fit_percentage"]
+
+ARX_COLUMNS = ("time_s", "setpoint_rpm", "speed_rpm")
+#: prediction horizons reported (SPEC 8)
+HORIZONS = (1, 6, 9)
+#: samples needed per estimated coefficient
+SAMPLES_PER_COEFF = 10
+
+
+def _lag0(na: int, nb: int, delay: int) -> int:
+    """First index k whose regressors all exist."""
+    return max(na, delay + nb - 1, 0)
+
+
+def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> ARXParams:
+    """Least-squares ARX coefficients for fixed orders (SPEC 8).
+
+    Parameters
+    ----------
+    y : ndarray
+        Measured speed ``n[k]`` [RPM].
+    u : ndarray
+        Speed setpoint ``u[k]`` [RPM].
+    na, nb, delay : int
+        Autoregressive order, number of input coefficients, input delay [samples].
+
+    Returns
+    -------
+    ARXParams
+    """
+    k0 = _lag0(na, nb, delay)
+    n = y.size
+    need = SAMPLES_PER_COEFF * (na + nb)
+    if n - k0 < need:
+        raise PneumpcInputError(
+            f"too few samples for ARX orders na={na}, nb={nb}, delay={delay}: {n} sample(s) give "
+            f"{max(n - k0, 0)} equation(s), at least {need} ({SAMPLES_PER_COEFF} per coefficient) "
+            "are needed; record longer or lower the orders"
+        )
+    k = np.arange(k0, n)
+    cols = [y[k - i] for i in range(1, na + 1)] + [u[k - delay - j] for j in range(nb)]
+    phi = np.column_stack(cols)
+    theta, *_ = lstsq(phi, y[k])
+    if not np.all(np.isfinite(theta)):
+        raise PneumpcInputError("the ARX least squares has no finite solution; is the input constant?")
+    return ARXParams(a=tuple(float(v) for v in theta[:na]),
+                     b=tuple(float(v) for v in theta[na:]), delay=int(delay))
+
+
+def k_step_predict(y: np.ndarray, u: np.ndarray, model: ARXParams, k: int) -> np.ndarray:
+    """k-step-ahead predictions ``n^[t | t-k]`` [RPM] (NaN where history is missing).
+
+    ``n^[t | t-k]`` uses measured speeds up to ``t-k``, predicted ones after,
+    and the measured inputs throughout.
+    """
+    a = np.asarray(model.a)
+    b = np.asarray(model.b)
+    na, nb, d = a.size, b.size, model.delay
+    n = y.size
+    k0 = _lag0(na, nb, d)
+    exo = np.full(n, np.nan)
+    idx = np.arange(k0, n)
+    exo[idx] = sum(b[j] * u[idx - d - j] for j in range(nb))
+    preds = [y.astype(float)]  # P_0 = measurements
+    for j in range(1, k + 1):
+        pj = np.full(n, np.nan)
+        t = np.arange(k0 + j - 1, n) if j > 1 else idx
+        t = t[t >= k0]
+        acc = exo[t].copy()
+        for i in range(1, na + 1):
+            acc += a[i - 1] * preds[max(j - i, 0)][t - i]
+        pj[t] = acc
+        preds.append(pj)
+    return preds[k]
+
+
+def fit_percentage(y: np.ndarray, yhat: np.ndarray) -> float:
+    """``(1 - ||y - y^|| / ||y - mean y||) * 100`` over samples where ``y^`` exists [%]."""
+    m = np.isfinite(yhat)
+    if m.sum() < 2:
+        return float("nan")
+    yy = y[m]
+    den = np.linalg.norm(yy - yy.mean())
+    if den == 0:
+        return float("nan")
+    return float((1.0 - np.linalg.norm(yy - yhat[m]) / den) * 100.0)
+
+
+@dataclass(frozen=True)
+class ARXFit:
+    """Result of the ARX identification (SPEC 8).
+
+    Attributes
+    ----------
+    params : ARXParams
+        The chosen model, ready for :func:`pneumpc.models.arx_simulate`.
+    fp : dict
+        Fit percentage [%] on the validation part for k = 1, 6, 9.
+    candidates : list of dict
+        Every (na, nb, delay) tried with its validation FP for k = 9 [%].
+    split : int
+        First sample of the validation part.
+    """
+
+    params: ARXParams
+    fp: dict[int, float]
+    candidates: list[dict[str, Any]] = field(repr=False)
+    split: int = 0
+    time_s: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    speed_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    setpoint_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+
+    @property
+    def na(self) -> int:
+        return len(self.params.a)
+
+    @property
+    def nb(self) -> int:
+        return len(self.params.b)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form: ``na, nb, delay, a, b, fp_1, fp_6, fp_9`` (FP in %)."""
+        return {
+            "na": self.na, "nb": self.nb, "delay": self.params.delay,
+            "a": list(self.params.a), "b": list(self.params.b),
+            **{f"fp_{k}": self.fp[k] for k in HORIZONS},
+            "dc_gain": self.params.dc_gain,
+            "validation_start_s": float(self.time_s[self.split]) if self.time_s is not None else None,
+            "candidates": self.candidates,
+        }
+
+    def to_params_dict(self, pump: str = "A") -> dict[str, Any]:
+        """The ``[pumps.<pump>.arx]`` section of SystemParams."""
+        return {"pumps": {pump: {"arx": {"a": list(self.params.a), "b": list(self.params.b),
+                                         "delay": self.params.delay}}}}
+
+    def plot(self, ax: Any = None) -> Any:
+        """Measured speed and the 1-, 6-, 9-step-ahead predictions on the validation part."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
+        else:
+            fig = ax.figure
+        t, y, u = self.time_s, self.speed_rpm, self.setpoint_rpm
+        sl = slice(self.split, min(self.split + 1500, y.size))
+        ax.plot(t[sl], u[sl], color="0.85", lw=1, label="setpoint")
+        ax.plot(t[sl], y[sl], color="k", lw=1.2, label="measured")
+        for k in HORIZONS:
+            yh = k_step_predict(y, u, self.params, k)
+            ax.plot(t[sl], yh[sl], lw=0.9, label=f"{k}-step ahead (FP {self.fp[k]:.1f} %)")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("motor speed [RPM]")
+        ax.set_title(f"ARX na={self.na}, nb={self.nb}, delay={self.params.delay} (validation part)")
+        ax.legend(fontsize=8)
+        return fig
+
+
+def fit_arx(
+    data: Any,
+    *,
+    orders: tuple[int, int, int] | None = None,
+    na_range: Sequence[int] = range(1, 5),
+    nb_range: Sequence[int] = range(1, 4),
+    delay_range: Sequence[int] = range(0, 6),
+    validation_fraction: float = 0.3,
+    tol_fp: float = 0.1,
+) -> ARXFit:
+    """Identify the motor ARX from a speed record (SPEC 8).
+
+    Parameters
+    ----------
+    data : path, DataFrame or mapping
+        Columns ``time_s`` [s], ``setpoint_rpm`` [RPM], ``speed_rpm`` [RPM].
+    orders : (na, nb, delay), optional
+        Fix the structure instead of selecting it.
+    na_range, nb_range, delay_range : sequences of int
+        Candidate structures for the selection.
+    validation_fraction : float
+        Trailing fraction of the record used for validation [-].
+    tol_fp : float
+        Candidates within this many FP percentage points of the best count
+        as equally good; the simplest of them is chosen [%].
+
+    Returns
+    -------
+    ARXFit
+    """
+    frame = as_frame(data)
+    cols = columns(frame, ARX_COLUMNS, "arx")
+    t = cols["time_s"]
+    sample_period(t, "arx")
+    y, u = cols["speed_rpm"], cols["setpoint_rpm"]
+    if not 0.05 <= validation_fraction <= 0.5:
+        raise PneumpcInputError(f"validation_fraction must lie in [0.05, 0.5], got {validation_fraction}")
+    if np.ptp(u) == 0:
+        raise PneumpcInputError("setpoint_rpm is constant; the ARX needs an exciting input (e.g. PRBS 0/4300 RPM)")
+    n = y.size
+    split = int(round(n * (1.0 - validation_fraction)))
+    structures = [tuple(orders)] if orders is not None else list(
+        itertools.product(na_range, nb_range, delay_range))
+    for s in structures:
+        if len(s) != 3 or any(int(v) != v or v < 0 for v in s) or s[0] < 1 or s[1] < 1:
+            raise PneumpcInputError(f"ARX orders must be integers na >= 1, nb >= 1, delay >= 0; got {s}")
+    max_lag = max(_lag0(*s) for s in structures)
+    max_coef = max(s[0] + s[1] for s in structures)
+    need_val = max(HORIZONS) + max_lag + 20
+    if n - split < need_val:
+        raise PneumpcInputError(
+            f"too few samples: {n} in all leave {n - split} for validation, at least {need_val} are "
+            f"needed for the requested orders (max lag {max_lag}, {max(HORIZONS)}-step predictions)"
+        )
+    # fit on the estimation part; a structure that is too big for the data raises here
+    y_est, u_est = y[:split], u[:split]
+    if split - max_lag < SAMPLES_PER_COEFF * max_coef:
+        raise PneumpcInputError(
+            f"too few samples for the requested orders: the estimation part has {split} sample(s), "
+            f"at least {SAMPLES_PER_COEFF * max_coef + max_lag} are needed for {max_coef} coefficients "
+            f"(max lag {max_lag}); record longer or lower the orders"
+        )
+    cands = []
+    for na, nb, d in structures:
+        m = fit_arx_orders(y_est, u_est, na, nb, d)
+        yh = k_step_predict(y, u, m, max(HORIZONS))
+        yh[:split] = np.nan
+        cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": fit_percentage(y, yh)})
+    scores = np.array([c["fp_val_9"] for c in cands], dtype=float)
+    if not np.isfinite(scores).any():
+        raise PneumpcInputError("no ARX structure produced a finite validation fit; check the data")
+    best = np.nanmax(scores)
+    near = [i for i, sc in enumerate(scores) if np.isfinite(sc) and sc >= best - tol_fp]
+    pick = min(near, key=lambda i: (cands[i]["na"] + cands[i]["nb"], -scores[i]))
+    c = cands[pick]
+    model = fit_arx_orders(y, u, c["na"], c["nb"], c["delay"])  # final fit on the whole record
+    fp = {}
+    for k in HORIZONS:
+        yh = k_step_predict(y, u, model, k)
+        yh[:split] = np.nan
+        fp[k] = fit_percentage(y, yh)
+    return ARXFit(params=model, fp=fp, candidates=cands, split=split, time_s=t, speed_rpm=y,
+                  setpoint_rpm=u)

@@ -1,0 +1,128 @@
+"""Bad identification input -> a clear PneumpcInputError (API) / exit code 2 (CLI), no traceback."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pneumpc.cli import main
+from pneumpc.errors import PneumpcInputError
+from pneumpc.ident import fit_arx, fit_friction, fit_pump, fit_valve_pair
+from pneumpc.ident import experiments as ex
+
+
+@pytest.fixture(scope="module")
+def pump_frame():
+    return ex.simulate_pump_prbs("A", seed=5, duration_s=30.0).frame
+
+
+def test_missing_and_misnamed_columns(pump_frame):
+    bad = pump_frame.rename(columns={"p_tank_Pa": "p_tank_kPa"}).drop(columns=["power_W"])
+    with pytest.raises(PneumpcInputError) as exc:
+        fit_pump(bad)
+    msg = str(exc.value)
+    assert "time_s, speed_rpm, p_tank_Pa, power_W" in msg  # what was expected
+    assert "'p_tank_kPa'" in msg and "rename" in msg        # the near miss
+    assert "'power_W'" in msg
+
+
+def test_non_increasing_time(pump_frame):
+    bad = pump_frame.copy()
+    bad.loc[10, "time_s"] = bad.loc[8, "time_s"]
+    with pytest.raises(PneumpcInputError, match="strictly increasing; at data row 10"):
+        fit_pump(bad)
+
+
+def test_non_uniform_time(pump_frame):
+    bad = pump_frame.copy()
+    bad.loc[100:, "time_s"] += 0.004
+    with pytest.raises(PneumpcInputError, match="not uniformly sampled.*row 100"):
+        fit_pump(bad)
+
+
+def test_nan_says_where(pump_frame):
+    bad = pump_frame.copy()
+    bad.loc[17, "speed_rpm"] = np.nan
+    bad.loc[23, "speed_rpm"] = np.nan
+    with pytest.raises(PneumpcInputError, match=r"'speed_rpm' has 2 .* row\(s\) 17, 23"):
+        fit_pump(bad)
+
+
+def test_not_a_file(tmp_path):
+    with pytest.raises(PneumpcInputError, match="does not exist"):
+        fit_arx(tmp_path / "nope.csv")
+    (tmp_path / "x.xlsx").write_text("a")
+    with pytest.raises(PneumpcInputError, match="use .csv or .parquet"):
+        fit_arx(tmp_path / "x.xlsx")
+
+
+def test_valve_flags_must_be_binary():
+    d = ex.simulate_valve_test(charge_s=1.0, exhaust_s=1.0, seed=1).frame
+    d.loc[5, "charge"] = 2
+    with pytest.raises(PneumpcInputError, match="'charge' must hold 0 .* or 1"):
+        fit_valve_pair(d)
+
+
+def test_valve_never_leaves_choked_regime():
+    """Short charges from a high supply: p_receiver/p_supply stays below 0.2."""
+    d = ex.simulate_valve_test(inlet_pressures=(900e3, 900e3, 900e3), charge_s=0.1, seed=2).frame
+    with pytest.raises(PneumpcInputError, match="never leave the choked regime.*C_unchoked cannot be identified"):
+        fit_valve_pair(d)
+
+
+def test_valve_choked_only_data_is_not_given_a_number():
+    """Charges that end at r ~ 0.35: every b above 0.35 explains the data; say so."""
+    d = ex.simulate_valve_test(inlet_pressures=(600e3, 600e3, 600e3), charge_s=0.3, seed=3).frame
+    with pytest.raises(PneumpcInputError, match="C_unchoked cannot be identified"):
+        fit_valve_pair(d)
+
+
+def test_valve_cycles_out_of_range():
+    d = ex.simulate_valve_test(inlet_pressures=(600e3, 400e3), charge_s=2.0, exhaust_s=2.0, seed=4).frame
+    with pytest.raises(PneumpcInputError, match="cycle 3 was requested but the data has 2 charge phase"):
+        fit_valve_pair(d)
+
+
+def test_friction_without_motion():
+    n = 1000
+    d = {"time_s": np.arange(n) * 0.01, "y_m": np.full(n, 0.05), "pa_Pa": np.full(n, 2e5),
+         "pb_Pa": np.full(n, 2e5)}
+    with pytest.raises(PneumpcInputError, match="moves over only"):
+        fit_friction(d)
+
+
+def test_gauge_pressure_rejected(pump_frame):
+    bad = pump_frame.copy()
+    bad["p_tank_Pa"] -= 101325.0 + 1.0
+    with pytest.raises(PneumpcInputError, match="absolute"):
+        fit_pump(bad)
+
+
+@pytest.mark.parametrize("kind,columns", [
+    ("valve", "time_s, p_supply_Pa, p_receiver_Pa, charge, exhaust"),
+    ("arx", "time_s, setpoint_rpm, speed_rpm"),
+    ("pump", "time_s, speed_rpm, p_tank_Pa, power_W"),
+    ("friction", "time_s, y_m, pa_Pa, pb_Pa"),
+])
+def test_cli_exit_2_without_traceback(tmp_path, capsys, kind, columns):
+    path = tmp_path / "bad.csv"
+    pd.DataFrame({"t": [0.0, 0.01], "x": [1.0, 2.0]}).to_csv(path, index=False)
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", kind, str(path), "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and columns in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_nan_exit_2(tmp_path, capsys, pump_frame):
+    bad = pump_frame.copy()
+    bad.loc[3, "power_W"] = np.nan
+    path = tmp_path / "bad.parquet"
+    bad.to_parquet(path)
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", "pump", str(path), "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert "row(s) 3" in capsys.readouterr().err
