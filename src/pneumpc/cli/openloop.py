@@ -1,0 +1,103 @@
+"""``pneumpc openloop`` and ``pneumpc calibrate``: plant-only runs (SPEC 4, 2.6)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from pneumpc.errors import PneumpcInputError
+
+
+def _params(set_: tuple[str, ...], params_file: Path | None):
+    from pneumpc.params import DEFAULT_PARAMS, load_params, with_overrides
+
+    base = load_params(params_file) if params_file is not None else DEFAULT_PARAMS
+    overrides = {}
+    for item in set_:
+        if "=" not in item:
+            raise PneumpcInputError(f"--set {item!r} must look like KEY=VALUE, e.g. geometry.M=2.0")
+        k, v = item.split("=", 1)
+        overrides[k.strip()] = v.strip()
+    return with_overrides(base, overrides) if overrides else base
+
+
+def _options(opts: tuple[str, ...]):
+    from pneumpc.params import _parse_scalar
+    from pneumpc.plant import PlantOptions
+
+    changes = {}
+    for item in opts:
+        if "=" not in item:
+            raise PneumpcInputError(
+                f"--option {item!r} must look like NAME=VALUE, e.g. thermal=true")
+        k, v = item.split("=", 1)
+        val = _parse_scalar(v.strip())
+        if isinstance(val, int) and not isinstance(val, bool):
+            val = float(val)
+        changes[k.strip()] = val
+    return PlantOptions().replace(**changes)
+
+
+@click.command("openloop")
+@click.option("--circuit", type=click.Choice(["DPC", "VC"], case_sensitive=False), required=True,
+              help="Which rig to simulate.")
+@click.option("--schedule", required=True,
+              help='Mode schedule, e.g. "M2:0.3,M1:1" (VC pump on: "M1:6.5:P").')
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="Output directory (timeseries.parquet, energy.json, openloop.png).")
+@click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
+@click.option("--set", "set_", multiple=True, metavar="KEY=VALUE",
+              help="Override a parameter, e.g. --set geometry.M=2.0 (repeatable).")
+@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Start from this TOML parameter file.")
+@click.option("--option", "opt", multiple=True, metavar="NAME=VALUE",
+              help="Plant option, e.g. --option thermal=true --option sub_step_s=0.00025.")
+@click.option("--init", "init", multiple=True, metavar="KEY=VALUE",
+              help="Initial state for reset, e.g. --init pt=200000 --init y=0.05.")
+@click.option("--no-plot", is_flag=True, help="Skip the PNG figure.")
+def openloop(circuit: str, schedule: str, out: Path, csv: bool, set_: tuple[str, ...],
+             params_file: Path | None, opt: tuple[str, ...], init: tuple[str, ...],
+             no_plot: bool) -> None:
+    """Run a plant open loop through a fixed mode schedule and write its time series."""
+    from pneumpc.params import _parse_scalar
+    from pneumpc.plant import make_plant, run_open_loop
+
+    params = _params(set_, params_file)
+    plant = make_plant(circuit, params, _options(opt))
+    initial = {}
+    for item in init:
+        if "=" not in item:
+            raise PneumpcInputError(f"--init {item!r} must look like KEY=VALUE, e.g. pt=200000")
+        k, v = item.split("=", 1)
+        initial[k.strip()] = _parse_scalar(v.strip())
+    res = run_open_loop(plant, schedule, initial=initial)
+    paths = res.write(out, csv=csv)
+    if not no_plot:
+        fig = res.plot()
+        fig.savefig(out / "openloop.png", dpi=120)
+        paths.append(out / "openloop.png")
+    click.echo(json.dumps({"energy_J": res.energy, "files": [str(p) for p in paths]}, indent=2))
+
+
+@click.command("calibrate")
+@click.option("--n-max", type=float, default=None,
+              help="Speed normalisation bound [RPM] for the P_max search (default: params).")
+@click.option("--n-tank", type=float, default=None,
+              help="Tank polytropic index for the search (default: params).")
+@click.option("--search/--no-search", default=True,
+              help="Also search P_max minimising the worst residual (default: yes).")
+@click.option("--set", "set_", multiple=True, metavar="KEY=VALUE", help="Override a parameter.")
+def calibrate(n_max: float | None, n_tank: float | None, search: bool,
+              set_: tuple[str, ...]) -> None:
+    """VC tank pre-charge (atmosphere -> 200 kPa, pump A) vs the published 6.43 s / 412.73 J."""
+    from pneumpc.plant.calibration import calibrate_p_max, precharge
+
+    params = _params(set_, None)
+    out = {"current": precharge(params).to_dict()}
+    if search:
+        nm = params.pumps.A.n_max if n_max is None else n_max
+        nt = params.gas.n_tank if n_tank is None else n_tank
+        out["best"] = calibrate_p_max(nm, nt, params=params).to_dict()
+    click.echo(json.dumps(out, indent=2))

@@ -1,0 +1,273 @@
+"""Plant interface, physics signs, stops, stick-slip, delays, sensors, bad input (SPEC 3, 4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
+from pneumpc.params import DEFAULT_PARAMS, with_overrides
+from pneumpc.plant import DPCPlant, Measurement, Plant, PlantOptions, VCPlant
+from pneumpc.plant import _kernel as kn
+
+G = DEFAULT_PARAMS.geometry
+P_ATM = DEFAULT_PARAMS.gas.P_atm
+RES = DEFAULT_PARAMS.timing.encoder_resolution
+
+
+@pytest.mark.parametrize("cls", [DPCPlant, VCPlant])
+def test_implements_plant_interface(cls):
+    p = cls()
+    assert isinstance(p, Plant)
+    assert p.circuit == cls.__name__[:-5]
+    m = p.reset()
+    assert isinstance(m, Measurement) and m.t == 0.0 and m.y == G.y_min
+    assert m.pa == P_ATM and m.pb == P_ATM
+    assert math.isnan(m.pt) if cls is DPCPlant else m.pt == P_ATM
+    m = p.step(1)
+    assert m.t == pytest.approx(0.01) and p.time == pytest.approx(0.01)
+    s = p.true_state()
+    for key in ("t", "y", "v", "pa", "pb", "pt", "n_a", "n_b"):
+        assert key in s
+    e = p.energy()
+    assert set(e) >= {"pump_A", "pump_B", "CV1", "CV2", "EV1", "EV2", "pump", "valve", "system"}
+    assert p.n_sub * p.sub_step == pytest.approx(p.Ts)
+
+
+def _run(p, modes, pump_on=False):
+    ys, states = [], []
+    for m in modes:
+        meas = p.step(m, pump_on)
+        ys.append(meas.y)
+        states.append(p.true_state())
+    return np.array(ys), states
+
+
+@pytest.mark.parametrize("cls,init", [(DPCPlant, {}), (VCPlant, {"pt": 300e3})])
+def test_charge_a_moves_positive_charge_b_moves_negative(cls, init):
+    p = cls()
+    p.reset(y=0.05, **init)
+    ys, _ = _run(p, [2] * 40)
+    assert ys[-1] > 0.05 + 1e-3          # M2 pushes toward +y
+    p.reset(y=0.05, **init)
+    ys, _ = _run(p, [3] * 40)
+    assert ys[-1] < 0.05 - 1e-3          # M3 pushes toward -y
+
+
+@pytest.mark.parametrize("pa,pb", [(P_ATM, P_ATM), (110e3, 110e3)])
+def test_m1_below_static_friction_stays_exactly_still(pa, pb):
+    # F_p = pa A_a - pb A_b - P_atm A_rod: 0 N and 0.28 N, both < F_s(0.06) = 1.95 N;
+    # the rod leak lowers pb by ~0.2 kPa in 1 s (+0.07 N): still stuck
+    p = DPCPlant()
+    p.reset(y=0.06, pa=pa, pb=pb)
+    y0 = p.true_state()["y"]
+    _, states = _run(p, [1] * 100)
+    assert all(s["y"] == y0 and s["v"] == 0.0 and s["stuck"] for s in states)
+
+
+@pytest.mark.parametrize("cls,init", [(DPCPlant, {}), (VCPlant, {"pt": 400e3})])
+def test_never_passes_the_hard_stops(cls, init):
+    p = cls()
+    p.reset(y=0.06, **init)
+    ys, st = _run(p, ([2] * 5 + [5] * 5) * 20 + ([4] * 5 + [3] * 5) * 25)
+    yt = np.array([s["y"] for s in st])
+    assert yt.max() == G.y_max and yt.min() == G.y_min  # both stops reached, exactly
+    assert np.all((yt >= G.y_min) & (yt <= G.y_max))
+    assert np.all((ys >= G.y_min - RES) & (ys <= G.y_max + RES))
+    # at the stop the velocity is zero
+    assert all(s["v"] == 0.0 for s in st if s["y"] in (G.y_min, G.y_max))
+
+
+@pytest.mark.parametrize("cls", [DPCPlant, VCPlant])
+def test_energies_never_decrease(cls):
+    rng = np.random.default_rng(1)
+    p = cls()
+    p.reset(y=0.05, pt=300e3) if cls is VCPlant else p.reset(y=0.05)
+    prev = p.energy()
+    for k in range(300):
+        m = int(rng.integers(1, 6)) if k % 7 == 0 else m if k else 1
+        p.step(m, bool(k % 50 < 25))
+        e = p.energy()
+        for key in e:
+            assert e[key] >= prev[key], key
+        prev = e
+    assert prev["system"] > 0 and prev["valve"] > 0
+
+
+@pytest.mark.parametrize("d_sw,d_hw", [(1, 1), (0, 0)])
+def test_mode_acts_exactly_after_the_delay(d_sw, d_hw):
+    params = with_overrides(DEFAULT_PARAMS, {"timing.d_sw": d_sw, "timing.d_hw": d_hw})
+    d = d_sw + d_hw
+    p = VCPlant(params)
+    p.reset(y=0.05, pt=300e3)
+    flows = []
+    for k in range(6):
+        p.step(2 if k == 0 else 1)
+        flows.append(p.mean_flows()["CV1"])
+    # CV1 flows only during [t_d, t_{d+1}): the period the mode commanded at t_0 is in force
+    assert [f > 0 for f in flows] == [k == d for k in range(6)]
+    # DPC: the pump flow appears the same way
+    p = DPCPlant(params)
+    p.reset()
+    states = []
+    for k in range(4):
+        p.step(5 if k == 0 else 1)
+        states.append(p.applied)
+    assert [s[0] for s in states] == [5 if k == d else 1 for k in range(4)]
+
+
+def test_vc_pump_switch_passes_the_same_delay():
+    p = VCPlant()
+    p.reset()
+    speeds = [p.step(1, True).n_a for _ in range(5)]
+    # S_p commanded at t_0 is applied from t_2 (u[2] = 4300); the ARX input delay of 2
+    # samples puts it into n[4] = b0 * u[2] = 0.0143 * 4300 RPM (SPEC 2.6)
+    assert speeds[:3] == [0.0] * 3
+    assert speeds[3] == pytest.approx(0.0143 * 4300, rel=1e-12)
+
+
+def test_pressure_sensor_is_a_5hz_first_order_lag():
+    # chamber A closed and the carriage pressed against the extended stop: Pa is constant,
+    # so the measured Pa is exactly 1 - exp(-t/tau) of the step, tau = 1/(2 pi 5 Hz)
+    p = DPCPlant()
+    p.reset(y=G.y_max, pa=300e3, pb=300e3, pa_meas=P_ATM, pb_meas=300e3)
+    tau = 1.0 / (2 * math.pi * 5.0)
+    t, frac = [0.0], [0.0]
+    for _ in range(10):
+        m = p.step(1)
+        t.append(m.t)
+        frac.append((m.pa - P_ATM) / (300e3 - P_ATM))
+    expected = 1 - np.exp(-np.array(t) / tau)
+    np.testing.assert_allclose(frac, expected, rtol=1e-9, atol=1e-12)
+    assert np.interp(tau, t, frac) == pytest.approx(1 - math.exp(-1), abs=0.01)  # ~63 %
+    assert p.true_state()["pa"] == 300e3
+
+
+def test_measured_position_is_a_multiple_of_the_encoder_resolution():
+    p = DPCPlant()
+    p.reset(y=0.01)
+    ys, st = _run(p, [2] * 40)
+    counts = ys / RES
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+    assert len(set(ys)) > 10
+    assert np.max(np.abs(ys - np.array([s["y"] for s in st]))) <= RES / 2 * (1 + 1e-9)
+
+
+def test_same_seed_same_noisy_run_bit_identical():
+    opt = PlantOptions(noise_y=5e-6, noise_p=300.0, noise_n=5.0)
+
+    def run(seed):
+        p = VCPlant(options=opt)
+        p.reset(seed=seed, pt=250e3, y=0.03)
+        return np.array([list(p.step(m, True).__getattribute__(f) for f in ("y", "pa", "pb", "pt", "n_a"))
+                         for m in [2] * 20 + [5] * 20])
+
+    a, b, c = run(7), run(7), run(8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("mode", [0, 6, "M7", 2.5, math.nan, None, True])
+def test_unknown_mode_is_rejected(mode):
+    p = DPCPlant()
+    with pytest.raises(PneumpcInputError, match="mode"):
+        p.step(mode)
+
+
+@pytest.mark.parametrize("flag", [math.nan, 2, "yes"])
+def test_bad_pump_command_is_rejected(flag):
+    with pytest.raises(PneumpcInputError, match="pump_on"):
+        VCPlant().step(1, flag)
+
+
+@pytest.mark.parametrize("kw,word", [
+    ({"pa": -1.0}, "pa"), ({"pb": 0.0}, "pb"), ({"pt": math.nan}, "pt"),
+    ({"y": -0.001}, "y"), ({"y": 0.121}, "y"), ({"speed": 3.0}, "speed"),
+])
+def test_invalid_initial_state_is_rejected(kw, word):
+    with pytest.raises(PneumpcInputError, match=word):
+        VCPlant().reset(**kw)
+
+
+def test_dpc_has_no_tank():
+    with pytest.raises(PneumpcInputError, match="tank"):
+        DPCPlant().reset(pt=2e5)
+
+
+def test_sub_step_must_fit_the_control_period():
+    with pytest.raises(PneumpcConfigError, match="0.02"):
+        PlantOptions(sub_step_s=0.02)
+    params = with_overrides(DEFAULT_PARAMS, {"timing.Ts": 0.0005})
+    with pytest.raises(PneumpcConfigError, match="0.001"):
+        DPCPlant(params, PlantOptions(sub_step_s=0.001))
+    with pytest.raises(PneumpcConfigError, match="0.0003"):
+        DPCPlant(options=PlantOptions(sub_step_s=0.0003))
+
+
+def test_blow_up_raises_simulation_error_with_last_good_state():
+    # a 10^4-fold exhaust conductance on a 5 mL chamber: explicit RK overshoots below 0 Pa
+    p = DPCPlant(options=PlantOptions(valve_conductance_scale=1e4, laminar_ratio=1.0))
+    p.reset(pa=300e3)
+    with pytest.raises(SimulationError) as info:
+        for _ in range(5):
+            p.step(4)
+    good = info.value.last_good_state
+    assert isinstance(good, dict) and all(math.isfinite(good[k]) for k in ("y", "pa", "pb"))
+    assert good["pa"] > 0
+    with pytest.raises(SimulationError):
+        p.step(1)  # a failed plant must be reset
+    p.reset()
+    p.step(1)
+
+
+def test_nan_in_state_is_caught_not_propagated():
+    p = VCPlant()
+    p.reset()
+    p._x[kn.X_PT] = math.nan
+    with pytest.raises(SimulationError, match="non-finite"):
+        p.step(1, True)
+
+
+def _held_at_friction_limit(leak):
+    # VC, all valves closed, chambers elevated and balanced with F_p = 0.99 F_s(y)
+    from pneumpc.models import static_friction
+
+    y0, pb = 0.06, 300e3
+    pa = (pb * G.A_b + P_ATM * G.A_rod + 0.99 * static_friction(y0)) / G.A_a
+    p = VCPlant(options=PlantOptions(rod_leak_conductance=leak))
+    p.reset(y=y0, pa=pa, pb=pb, pt=200e3)
+    return np.array([_run(p, [1])[1][0]["y"] for _ in range(800)])
+
+
+def test_rod_seal_leak_makes_a_held_position_creep_slowly():
+    # docs/plant.md: C = 5e-13 m^3/(s Pa); measured mean creep 62 um/s here
+    ys = _held_at_friction_limit(PlantOptions().rod_leak_conductance)
+    rate = (ys[-1] - ys[199]) / 6.0            # mean over 2..8 s [m/s]
+    assert 10e-6 < rate < 200e-6               # visible, but tens of um/s
+    assert np.all(np.diff(ys) >= -1e-12)       # it creeps one way (B empties)
+    still = _held_at_friction_limit(0.0)
+    assert np.all(still == still[0])           # no leak: no drift at all
+
+
+def test_mismatch_knobs_act_in_the_expected_direction():
+    def moved(**kw):
+        p = DPCPlant(options=PlantOptions(**kw))
+        p.reset(y=0.02)
+        _run(p, [2] * 25)
+        return p.true_state()["y"] - 0.02
+
+    base = moved()
+    assert moved(mass_scale=3.0) < base            # heavier payload: slower
+    assert moved(pump_flow_scale=1.3) > base       # stronger pump: faster
+    assert moved(friction_scale=0.0) > base        # no friction: faster
+
+    def vented(scale):
+        p = VCPlant(options=PlantOptions(valve_conductance_scale=scale))
+        p.reset(y=0.05, pa=300e3, pb=300e3)
+        _run(p, [4] * 5)
+        return p.masses()["exhausted_EV1"]
+
+    assert vented(0.5) < vented(1.0) < vented(2.0)
