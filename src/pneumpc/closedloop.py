@@ -1,0 +1,259 @@
+"""Closed-loop simulation: a controller driving a plant on a setpoint (SPEC 5, 6).
+
+:func:`simulate_closed_loop` runs the sample loop of a real controller:
+read the measurement at t_k, let the VC supervisor set the pump switch
+from the measured tank pressure, let the controller choose a mode from the
+window of future setpoints, command both, step the plant to t_{k+1}.
+For VC the tank is first pre-charged (M1, pump on, until the measured tank
+pressure reaches 200 kPa); its time and energy are reported apart and the
+tracking clock starts at 0 when it ends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+
+__all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS"]
+
+#: columns of :meth:`ClosedLoopResult.to_pandas`, in order (units in the names; SI)
+COLUMNS: tuple[str, ...] = (
+    "t_s", "yd_m", "y_m", "y_true_m", "v_true_m_s", "pa_Pa", "pb_Pa", "pt_Pa",
+    "n_a_rpm", "n_b_rpm", "mode", "pump_on", "e_pump_J", "e_valve_J", "e_system_J",
+    "solve_ms", "fallback",
+)
+_INT_COLS = ("mode", "pump_on")
+
+
+@dataclass
+class ClosedLoopResult:
+    """Time series and summary of one closed-loop run.
+
+    Row ``k`` is sample ``t_k = k Ts`` of the tracking phase: the
+    measurement and true state at t_k, the mode (1..5) and pump switch
+    commanded at t_k, the tracking energy used up to t_k, and the solve
+    time of that sample.
+
+    Attributes
+    ----------
+    data : dict of str -> ndarray
+        One array per name of :data:`COLUMNS`. ``y_m`` is the measured
+        (encoder) position, ``pa_Pa``/``pb_Pa``/``pt_Pa`` the measured
+        (RC-filtered) pressures [Pa] (``pt_Pa`` NaN for DPC), energies
+        cumulative from the start of tracking [J].
+    circuit : str
+        "DPC" or "VC".
+    Ts : float
+        Sample period [s].
+    init_time_s, init_energy_J : float
+        VC tank pre-charge duration [s] and system energy [J]; 0 for DPC.
+    energy_J : dict
+        Tracking energy at the end of the run (after the last sample's
+        period) [J]: ``pump``, ``valve``, ``system`` and per component.
+    config : dict
+        Controller configuration, circuit, solver, delays, duration.
+    """
+
+    data: dict[str, np.ndarray]
+    circuit: str
+    Ts: float
+    init_time_s: float = 0.0
+    init_energy_J: float = 0.0
+    energy_J: dict[str, float] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of samples."""
+        return int(self.data["t_s"].size)
+
+    def to_pandas(self):
+        """The time series as a :class:`pandas.DataFrame` with columns :data:`COLUMNS`."""
+        import pandas as pd
+
+        return pd.DataFrame({c: self.data[c] for c in COLUMNS})
+
+    def solve_time_ms(self) -> dict[str, float]:
+        """Median, p99 and max solve time over samples that were solved [ms]."""
+        s = self.data["solve_ms"]
+        s = s[(self.data["fallback"] == "") & np.isfinite(s)]
+        if s.size == 0:
+            return {"median": math.nan, "p99": math.nan, "max": math.nan}
+        return {"median": float(np.median(s)), "p99": float(np.percentile(s, 99)),
+                "max": float(np.max(s))}
+
+    def plot(self, ax=None):
+        """Setpoint and measured position [mm] over time; returns the figure."""
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            fig, ax = plt.subplots(figsize=(8, 3))
+        else:
+            fig = ax.figure
+        t = self.data["t_s"]
+        ax.plot(t, self.data["yd_m"] * 1e3, "k--", lw=1, label="setpoint")
+        ax.plot(t, self.data["y_m"] * 1e3, lw=1.2, label="measured")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("position [mm]")
+        ax.set_title(f"{self.circuit}: {self.config.get('controller', '')}")
+        ax.legend(loc="best")
+        return fig
+
+
+def _setpoint_fn(setpoint: Any, Ts: float) -> Callable[[np.ndarray], np.ndarray]:
+    if callable(setpoint):
+        def f(t: np.ndarray) -> np.ndarray:
+            return np.asarray(setpoint(t), dtype=np.float64) * np.ones_like(t)
+        return f
+    arr = np.asarray(setpoint, dtype=np.float64).reshape(-1)
+    if arr.size == 0:
+        raise PneumpcInputError("setpoint array is empty; give yd sampled at Ts [m]")
+    if not np.all(np.isfinite(arr)):
+        raise PneumpcInputError("setpoint array has non-finite values")
+
+    def g(t: np.ndarray) -> np.ndarray:
+        k = np.clip(np.rint(np.asarray(t) / Ts).astype(np.int64), 0, arr.size - 1)
+        return arr[k]  # beyond the end the last value holds
+    return g
+
+
+def simulate_closed_loop(
+    plant: Any,
+    controller: Any,
+    setpoint: Callable[[Any], Any] | Sequence[float] | np.ndarray,
+    *,
+    duration_s: float | None = None,
+    n_steps: int | None = None,
+    supervisor: Any = None,
+    on_sample: Callable[[dict[str, Any]], None] | None = None,
+    progress: bool | Callable[[int, int], None] | None = None,
+    warmup: bool = True,
+) -> ClosedLoopResult:
+    """Drive ``plant`` with ``controller`` along ``setpoint``.
+
+    Parameters
+    ----------
+    plant : pneumpc.plant.Plant
+        DPC or VC rig (simulated or real).
+    controller : DVMPC3P, DVMPC3V or any object with ``reset()``,
+        ``step(meas, window, pump_on=...)``, ``window_length``, ``last_solve``.
+    setpoint : callable or array_like
+        ``yd(t)`` [m] with t [s] from the start of tracking (vectorised
+        over a NumPy array), or ``yd`` sampled at Ts (the last value holds
+        beyond its end).
+    duration_s, n_steps : float or int
+        Length of the tracking phase: exactly one of them; ``n_steps =
+        round(duration_s / Ts)`` samples (750 for the 7.5 s standard test).
+    supervisor : TankSupervisor, optional
+        VC pre-charge and pump hysteresis; the default one (SPEC 1) when
+        None and the plant is VC. Ignored for DPC.
+    on_sample : callable, optional
+        Called with each row (a dict with the keys of :data:`COLUMNS`).
+    progress : bool or callable, optional
+        True shows a tqdm bar; a callable gets ``(k, n_steps)``.
+    warmup : bool
+        Compile/load the solver and run it once before the loop so the
+        first solve time is not the compile time (default True).
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    from pneumpc.control.supervisor import TankSupervisor
+
+    Ts = float(plant.params.timing.Ts)
+    if (duration_s is None) == (n_steps is None):
+        raise PneumpcConfigError("give exactly one of duration_s [s] or n_steps (samples)")
+    if n_steps is None:
+        if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
+            raise PneumpcConfigError(f"duration_s = {duration_s!r} must be a number > 0")
+        n_steps = int(round(duration_s / Ts))
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+        raise PneumpcConfigError(f"n_steps = {n_steps!r} must be an integer >= 1")
+    n_steps = int(n_steps)
+    circuit = str(getattr(plant, "circuit", ""))
+    ctrl_circuit = getattr(controller, "circuit", circuit)
+    if ctrl_circuit != circuit:
+        raise PneumpcConfigError(
+            f"{type(controller).__name__} controls the {ctrl_circuit} circuit but the plant is "
+            f"{circuit}; use DVMPC3P with DPCPlant and DVMPC3V with VCPlant"
+        )
+    is_vc = circuit == "VC"
+    if is_vc and supervisor is None:
+        supervisor = TankSupervisor(plant.params.tank)
+    yd_of = _setpoint_fn(setpoint, Ts)
+    W = int(controller.window_length)
+    offsets = np.arange(W) * Ts
+
+    if warmup and hasattr(controller, "warmup"):
+        controller.warmup()
+    meas = plant.reset()          # plant and controller start from their initial state
+    controller.reset()
+
+    init_time, init_energy = 0.0, 0.0
+    if is_vc:
+        pre = supervisor.precharge(plant, meas)
+        meas = pre.measurement
+        init_time, init_energy = pre.time_s, pre.energy_J
+        supervisor.reset(False)
+    e0 = plant.energy()
+    t_offset = plant.time
+
+    cols: dict[str, list] = {c: [] for c in COLUMNS}
+    bar = None
+    if progress is True:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, unit="sample", desc=f"{circuit} closed loop")
+    for k in range(n_steps):
+        t = k * Ts
+        pump_on = bool(supervisor.update(meas.pt)) if is_vc else False
+        window = yd_of(t + offsets)
+        mode = int(controller.step(meas, window, pump_on=pump_on))
+        info = getattr(controller, "last_solve", None)
+        truth = plant.true_state()
+        e = plant.energy()
+        row = {
+            "t_s": t, "yd_m": float(window[0]), "y_m": float(meas.y),
+            "y_true_m": float(truth["y"]), "v_true_m_s": float(truth["v"]),
+            "pa_Pa": float(meas.pa), "pb_Pa": float(meas.pb),
+            "pt_Pa": float(meas.pt) if is_vc else math.nan,
+            "n_a_rpm": float(meas.n_a), "n_b_rpm": float(meas.n_b),
+            "mode": mode, "pump_on": int(pump_on),
+            "e_pump_J": e["pump"] - e0["pump"], "e_valve_J": e["valve"] - e0["valve"],
+            "e_system_J": e["system"] - e0["system"],
+            "solve_ms": float(getattr(info, "solve_ms", math.nan)),
+            "fallback": str(getattr(info, "fallback", "")),
+        }
+        for c in COLUMNS:
+            cols[c].append(row[c])
+        if on_sample is not None:
+            on_sample(row)
+        meas = plant.step(mode, pump_on)
+        if bar is not None:
+            bar.update(1)
+        elif callable(progress):
+            progress(k + 1, n_steps)
+    if bar is not None:
+        bar.close()
+    e_end = plant.energy()
+    data = {c: np.asarray(cols[c], dtype=np.int64 if c in _INT_COLS else
+                          (str if c == "fallback" else np.float64)) for c in COLUMNS}
+    cfg: dict[str, Any] = {
+        "circuit": circuit, "controller": type(controller).__name__,
+        "n_steps": n_steps, "Ts": Ts, "plant_time_at_start_s": t_offset,
+    }
+    ccfg = getattr(controller, "config", None)
+    if ccfg is not None and hasattr(ccfg, "to_dict"):
+        cfg.update(ccfg.to_dict())
+    if hasattr(controller, "d"):
+        cfg["delay_samples"] = int(controller.d)
+    return ClosedLoopResult(
+        data=data, circuit=circuit, Ts=Ts, init_time_s=init_time, init_energy_J=init_energy,
+        energy_J={k: e_end[k] - e0[k] for k in e_end}, config=cfg,
+    )

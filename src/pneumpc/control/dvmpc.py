@@ -1,0 +1,339 @@
+"""DVMPC3P (DPC) and DVMPC3V (VC): discrete-valued MPC with energy costs (SPEC 5).
+
+At each sample the controller builds the predicted-state vector at t_k from
+the measurement and from what it remembers (previous position and speeds,
+previous acceleration, the modes it commanded, its estimate of the valve
+coil powers), predicts the ``d`` delay steps with the already committed
+modes, lets the configured solver find the cheapest of the 5^Nm move
+sequences over the next Np steps, and returns the first mode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import ClassVar, Sequence
+
+import numpy as np
+
+from pneumpc.control import layout as L
+from pneumpc.control.config import DVMPCConfig
+from pneumpc.control.predict_nb import acceleration_at
+from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+from pneumpc.params import DEFAULT_PARAMS, SystemParams
+from pneumpc.plant.base import Measurement
+
+__all__ = ["SolveInfo", "DVMPCController", "DVMPC3P", "DVMPC3V"]
+
+# plausibility limits of a measurement; outside them the sample falls back to M1
+_P_RANGE_PA = (1e3, 2e6)
+_Y_MARGIN_M = 0.01
+_N_LIMIT_RPM = 2e4
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """What happened at the last :meth:`DVMPCController.step`.
+
+    Attributes
+    ----------
+    mode : int
+        Mode commanded (1..5).
+    sequence : tuple of int
+        Optimal move sequence (modes 1..5); ``(1,)*Nm`` on fallback.
+    cost : float
+        Its predicted cost [m^2 + weighted J]; NaN on fallback.
+    solve_ms : float
+        Wall time of the solver call [ms] (0 on fallback).
+    step_ms : float
+        Wall time of the whole controller step, state building included [ms].
+    nodes : int
+        Moves predicted by the solver (Ndelta steps each).
+    fallback : str
+        Why M1 was commanded instead of the optimum; "" if not.
+    solver : str
+        Solver name.
+    """
+
+    mode: int = 1
+    sequence: tuple[int, ...] = ()
+    cost: float = math.nan
+    solve_ms: float = 0.0
+    step_ms: float = 0.0
+    nodes: int = 0
+    fallback: str = ""
+    solver: str = ""
+
+
+class DVMPCController:
+    """Common machinery of DVMPC3P and DVMPC3V (use those classes).
+
+    Parameters
+    ----------
+    config : DVMPCConfig
+        Horizon, weights and solver.
+    params : SystemParams, optional
+        The prediction model's parameters (defaults of SPEC 2).
+    """
+
+    circuit: ClassVar[str]
+    _circuit_code: ClassVar[int]
+    _weights: ClassVar[tuple[str, ...]]
+
+    def __init__(self, config: DVMPCConfig, params: SystemParams = DEFAULT_PARAMS) -> None:
+        if not isinstance(config, DVMPCConfig):
+            raise PneumpcConfigError(f"config must be a DVMPCConfig, got {type(config).__name__}")
+        foreign = [w for w in ("w_bi", "w_i", "w_p", "w_cv") if w not in self._weights
+                   and getattr(config, w) != 0.0]
+        if foreign:
+            raise PneumpcConfigError(
+                f"{', '.join(foreign)} is not a weight of {type(self).__name__}; its cost uses "
+                f"{', '.join(self._weights)} (SPEC 5.3)"
+            )
+        self.config = config
+        self.params = params
+        self.mp = L.model_array(params)
+        self.Ts = params.timing.Ts
+        self.d = params.timing.delay if config.delay is None else config.delay
+        self.solver: Solver = SOLVERS[config.solver](self.mp, params)
+        Np = config.Np
+        i = np.arange(1, Np + 1, dtype=np.float64)
+        self._wabs = np.ascontiguousarray(self._abs_weights(i, Np))
+        self._wE = np.array([config.w_v, config.w_p, config.w_cv], dtype=np.float64)
+        self._setpoint_a = params.pumps.A.speed_setpoint_rpm
+        self._setpoint_b = params.pumps.B.speed_setpoint_rpm
+        tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
+        self._lag_a = math.exp(-self.Ts / tau)
+        self._coil_P = np.array([params.valves.by_name(n).power_W for n in ("CV1", "CV2", "EV1", "EV2")])
+        self.last_solve = SolveInfo(solver=config.solver)
+        self.reset()
+
+    # ----------------------------------------------------------------- API
+    @property
+    def window_length(self) -> int:
+        """Setpoints needed per step: ``yd(t_k + j Ts)`` for ``j = 0..d+Np``."""
+        return self.d + self.config.Np + 1
+
+    def reset(self) -> None:
+        """Forget the past: at rest, every earlier command M1, pumps off."""
+        hist = self.d + L.UH_MAX + 2
+        self._cmd: deque[int] = deque([0] * hist, maxlen=hist)      # mode indices, oldest first
+        self._pump: deque[float] = deque([0.0] * hist, maxlen=hist)  # VC pump commands
+        self._y_prev = math.nan
+        self._na = np.zeros(L.NA_MAX)
+        self._nb = np.zeros(L.NA_MAX)
+        self._acc_prev = 0.0
+        self._coil = np.zeros(4)
+        # ARX inputs in force at indices -1, -2, ... (most recent first) [RPM]
+        self._ua = np.zeros(L.UH_MAX)
+        self._ub = np.zeros(L.UH_MAX)
+        self._prev_seq = np.zeros(self.config.Nm, dtype=np.int64)
+        self._p_prev = np.full(3, math.nan)      # measured pa, pb, pt at t_{k-1}
+        self.last_solve = SolveInfo(solver=self.config.solver)
+
+    def step(self, meas: Measurement, setpoint_window: Sequence[float] | np.ndarray,
+             pump_on: bool = False) -> int:
+        """Choose the mode (1..5) to command at ``meas.t``.
+
+        Parameters
+        ----------
+        meas : Measurement
+            Sensors at t_k.
+        setpoint_window : array_like, length :attr:`window_length`
+            ``yd(t_k + j Ts)`` for ``j = 0..d+Np`` [m].
+        pump_on : bool
+            VC: the pump switch S_p commanded at t_k (ignored for DPC).
+
+        Returns
+        -------
+        int
+            Mode 1..5. Bad measurements or no finite cost give M1, with the
+            reason in :attr:`last_solve` ``.fallback``; no exception.
+        """
+        t0 = time.perf_counter()
+        win = np.asarray(setpoint_window, dtype=np.float64).reshape(-1)
+        if win.size < self.window_length:
+            raise PneumpcInputError(
+                f"setpoint_window has {win.size} values; {type(self).__name__} needs "
+                f"{self.window_length} (yd at t_k + j Ts, j = 0..d+Np = 0..{self.window_length - 1})"
+            )
+        sp = 1.0 if (pump_on and self._circuit_code == L.VC) else 0.0
+        reason = self._check(meas)
+        if not reason and not np.all(np.isfinite(win[: self.window_length])):
+            reason = "setpoint window has non-finite values"
+        x0 = None
+        solve_ms, nodes, cost = 0.0, 0, math.nan
+        seq = np.zeros(self.config.Nm, dtype=np.int64)
+        if not reason:
+            x0 = self._state(meas, sp)
+            prob = HorizonProblem(
+                x0=x0,
+                committed=np.array(list(self._cmd)[len(self._cmd) - self.d:], dtype=np.int64),
+                committed_sp=self._committed_sp(sp),
+                yd=np.ascontiguousarray(win[self.d + 1: self.d + self.config.Np + 1]),
+                wabs=self._wabs, wE=self._wE, nm=self.config.Nm, ndelta=self.config.Ndelta,
+                circuit=self._circuit_code,
+                incumbents=np.stack([self._prev_seq,
+                                     np.concatenate([self._prev_seq[1:], self._prev_seq[-1:]])]),
+            )
+            ts = time.perf_counter()
+            res = self.solver.solve(prob)
+            solve_ms = (time.perf_counter() - ts) * 1e3
+            nodes, cost = res.nodes, res.cost
+            if math.isfinite(res.cost):
+                seq = res.seq
+            else:
+                reason = "no candidate sequence has a finite predicted cost"
+        mode_idx = int(seq[0]) if not reason else 0
+        self._remember(meas, x0, mode_idx, sp, seq if not reason else None)
+        self.last_solve = SolveInfo(
+            mode=mode_idx + 1,
+            sequence=tuple(int(s) + 1 for s in seq) if not reason else (1,) * self.config.Nm,
+            cost=float(cost) if not reason else math.nan,
+            solve_ms=solve_ms, step_ms=(time.perf_counter() - t0) * 1e3, nodes=int(nodes),
+            fallback=reason, solver=self.config.solver,
+        )
+        return mode_idx + 1
+
+    def warmup(self) -> None:
+        """Compile (or load from cache) and run the solver once; state is unchanged."""
+        saved = (self._cmd.copy(), self._pump.copy(), self._y_prev, self._na.copy(),
+                 self._nb.copy(), self._acc_prev, self._coil.copy(), self._prev_seq.copy(),
+                 self.last_solve, self._ua.copy(), self._ub.copy(), self._p_prev.copy())
+        p = self.params
+        meas = Measurement(t=0.0, y=0.5 * (p.geometry.y_min + p.geometry.y_max),
+                           pa=1.5e5, pb=1.5e5, pt=1.8e5 if self._circuit_code == L.VC else math.nan,
+                           n_a=0.0, n_b=0.0)
+        self.step(meas, np.full(self.window_length, meas.y + 0.01), pump_on=True)
+        (self._cmd, self._pump, self._y_prev, self._na, self._nb, self._acc_prev, self._coil,
+         self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev) = saved
+
+    # ------------------------------------------------------------ internals
+    def _abs_weights(self, i: np.ndarray, Np: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def _check(self, meas: Measurement) -> str:
+        g = self.params.geometry
+        checks = [("y", meas.y, g.y_min - _Y_MARGIN_M, g.y_max + _Y_MARGIN_M),
+                  ("pa", meas.pa, *_P_RANGE_PA), ("pb", meas.pb, *_P_RANGE_PA),
+                  ("n_a", meas.n_a, -_N_LIMIT_RPM, _N_LIMIT_RPM),
+                  ("n_b", meas.n_b, -_N_LIMIT_RPM, _N_LIMIT_RPM)]
+        if self._circuit_code == L.VC:
+            checks.append(("pt", meas.pt, *_P_RANGE_PA))
+        for name, value, lo, hi in checks:
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                return f"bad measurement: {name}={value!r} is not a number"
+            if not math.isfinite(v):
+                return f"bad measurement: {name}={v} is not finite"
+            if not lo <= v <= hi:
+                return f"bad measurement: {name}={v:g} outside the plausible range [{lo:g}, {hi:g}]"
+        return ""
+
+    def _committed_sp(self, sp: float) -> np.ndarray:
+        """VC pump switch in force at indices 0..d: commanded at t_{k-d}..t_{k-1}, then now."""
+        if self._circuit_code == L.DPC:
+            return np.zeros(self.d + 1)
+        past = list(self._pump)[len(self._pump) - self.d:] if self.d > 0 else []
+        return np.array(past + [sp], dtype=np.float64)
+
+    def _state(self, meas: Measurement, sp: float) -> np.ndarray:
+        x = np.zeros(L.X_SIZE)
+        x[L.X_PA], x[L.X_PB] = meas.pa, meas.pb
+        x[L.X_PT] = meas.pt if self._circuit_code == L.VC else 0.0
+        if self.config.sensor_lag_compensation and np.all(np.isfinite(self._p_prev[:2])):
+            # invert the first-order RC filter of the pressure sensors (not in the source)
+            a = self._lag_a
+            x[L.X_PA] = (meas.pa - a * self._p_prev[0]) / (1.0 - a)
+            x[L.X_PB] = (meas.pb - a * self._p_prev[1]) / (1.0 - a)
+            if self._circuit_code == L.VC and math.isfinite(self._p_prev[2]):
+                x[L.X_PT] = (meas.pt - a * self._p_prev[2]) / (1.0 - a)
+        x[L.X_Y] = meas.y
+        # velocity by backward difference (0 at the first sample)
+        x[L.X_V] = 0.0 if math.isnan(self._y_prev) else (meas.y - self._y_prev) / self.Ts
+        x[L.X_ACCP] = self._acc_prev
+        x[L.X_SP] = self._committed_sp(sp)[0]
+        x[L.X_PC:L.X_PC + 4] = self._coil
+        x[L.X_NA] = meas.n_a
+        x[L.X_NA + 1:L.X_NA + L.NA_MAX] = self._na[: L.NA_MAX - 1]
+        x[L.X_NB] = meas.n_b
+        x[L.X_NB + 1:L.X_NB + L.NA_MAX] = self._nb[: L.NA_MAX - 1]
+        x[L.X_UA:L.X_UA + L.UH_MAX] = self._ua
+        x[L.X_UB:L.X_UB + L.UH_MAX] = self._ub
+        x[L.X_ACC] = acceleration_at(x[L.X_PA], x[L.X_PB], x[L.X_Y], x[L.X_V], self.mp)
+        return x
+
+    def _remember(self, meas: Measurement, x0: np.ndarray | None, mode_idx: int, sp: float,
+                  seq: np.ndarray | None) -> None:
+        # mode in force on [t_k, t_k+1]: committed d samples ago (or the new one if d = 0)
+        in_force = self._cmd[len(self._cmd) - self.d] if self.d > 0 else mode_idx
+        pump_in_force = self._pump[len(self._pump) - self.d] if self.d > 0 else sp
+        dec = self.params.valves.coil_decay
+        self._coil = dec * self._coil + (1.0 - dec) * self._coil_P * L.MODE_TABLE[in_force, :4]
+        # what is in force on [t_k, t_k+1] becomes index -1 of the next sample's ARX history
+        self._ua[1:] = self._ua[:-1]
+        self._ub[1:] = self._ub[:-1]
+        if self._circuit_code == L.DPC:
+            self._ua[0] = self._setpoint_a * L.MODE_TABLE[in_force, L.T_PUMPA]
+            self._ub[0] = self._setpoint_b * L.MODE_TABLE[in_force, L.T_PUMPB]
+        else:
+            self._ua[0] = self._setpoint_a * pump_in_force
+            self._ub[0] = 0.0
+        self._cmd.append(mode_idx)
+        self._pump.append(sp)
+        self._p_prev = np.array([getattr(meas, "pa", math.nan), getattr(meas, "pb", math.nan),
+                                 getattr(meas, "pt", math.nan)], dtype=np.float64)
+        if x0 is not None:
+            self._acc_prev = float(x0[L.X_ACC])
+            self._y_prev = float(meas.y)
+            self._na = np.concatenate([[meas.n_a], self._na[:-1]])
+            self._nb = np.concatenate([[meas.n_b], self._nb[:-1]])
+        else:
+            self._acc_prev = 0.0
+            for name, arr in (("n_a", "_na"), ("n_b", "_nb")):
+                v = getattr(meas, name, math.nan)
+                h = getattr(self, arr)
+                setattr(self, arr, np.concatenate([[v if _finite(v) else h[0]], h[:-1]]))
+            if _finite(getattr(meas, "y", math.nan)):
+                self._y_prev = float(meas.y)
+        if seq is not None:
+            self._prev_seq = np.asarray(seq, dtype=np.int64).copy()
+
+
+def _finite(v: object) -> bool:
+    try:
+        return math.isfinite(float(v))  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return False
+
+
+class DVMPC3P(DVMPCController):
+    """DVMPC3P for direct pump control (SPEC 5.3): squared error + BITAE + valve and pump energy.
+
+    ``J = sum_i e_i^2 + w_bi (Np - i + 1) Ts |e_i| + w_v E_v,i + w_p E_p,i``
+    """
+
+    circuit = "DPC"
+    _circuit_code = L.DPC
+    _weights = ("w_bi", "w_v", "w_p")
+
+    def _abs_weights(self, i: np.ndarray, Np: int) -> np.ndarray:
+        return self.config.w_bi * (Np - i + 1.0) * self.Ts
+
+
+class DVMPC3V(DVMPCController):
+    """DVMPC3V for valve control (SPEC 5.3): squared error + ITAE + valve and charge-valve energy.
+
+    ``J = sum_i e_i^2 + w_i i Ts |e_i| + w_v E_v,i + w_cv E_cv,i``
+    """
+
+    circuit = "VC"
+    _circuit_code = L.VC
+    _weights = ("w_i", "w_v", "w_cv")
+
+    def _abs_weights(self, i: np.ndarray, Np: int) -> np.ndarray:
+        return self.config.w_i * i * self.Ts

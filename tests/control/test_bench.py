@@ -1,0 +1,44 @@
+"""The benchmark machinery (``pneumpc bench``) on a tiny run; timings are not asserted."""
+
+from __future__ import annotations
+
+import json
+
+from click.testing import CliRunner
+
+from pneumpc.cli import cli
+from pneumpc.control.bench import run_benchmark
+from pneumpc.control.minlp import available
+
+
+def test_run_benchmark_structure_and_exactness():
+    res = run_benchmark(circuits=("DPC",), horizons=((2, 3),), bonmin=False, n_steps=40)
+    rows = res["results"]
+    assert {r["solver"] for r in rows} == {"bnb", "exhaustive"}
+    keys = {"circuit", "Nm", "Ndelta", "Np", "solver", "median_ms", "p99_ms", "max_ms",
+            "solves", "exact", "mean_nodes"}
+    for r in rows:
+        assert keys <= set(r)
+        assert r["solves"] == 40 and r["Np"] == 6
+    assert all(r["exact"] is True for r in rows)
+    assert "cpu_count" in res["machine"]
+    json.dumps(res)
+
+
+def test_bench_cli_help():
+    out = CliRunner().invoke(cli, ["bench", "--help"])
+    assert out.exit_code == 0 and "--json" in out.output and "--quick" in out.output
+
+
+def test_bonmin_reports_or_skips():
+    from pneumpc.control.bench import record_problems
+    from pneumpc.control.minlp import bonmin_benchmark
+
+    if not available()[0]:
+        assert "skipped" in bonmin_benchmark({})
+        return
+    probs, _ = record_problems("DPC", 3, 3, n_steps=30)
+    res = bonmin_benchmark({("DPC", 3, 3): probs}, n_max=2)
+    r = res["DPC"]
+    assert r["solves"] == 2 and r["median_ms"] > 0
+    assert r["failed"] == 2 or r["gap_max"] >= -1e-12      # never better than the exact optimum

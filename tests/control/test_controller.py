@@ -1,0 +1,187 @@
+"""DVMPC3P / DVMPC3V: configuration errors, fallbacks, delays, history bookkeeping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumpc.control import DVMPC3P, DVMPC3V, DVMPCConfig, TankSupervisor, preset
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+from pneumpc.params import DEFAULT_PARAMS, with_overrides
+from pneumpc.plant.base import Measurement
+
+NO_DELAY = with_overrides(DEFAULT_PARAMS, {"timing.d_sw": 0, "timing.d_hw": 0})
+
+
+def _meas(**kw):
+    base = dict(t=0.0, y=0.05, pa=1.5e5, pb=1.5e5, pt=2e5, n_a=0.0, n_b=0.0)
+    base.update(kw)
+    return Measurement(**base)
+
+
+# ------------------------------------------------------------------ config
+def test_np_must_equal_nm_times_ndelta():
+    with pytest.raises(PneumpcConfigError, match=r"Nm \* Ndelta must equal Np; got Nm=3, Ndelta=2, Np=9"):
+        DVMPCConfig(Nm=3, Ndelta=2, Np=9)
+    assert DVMPCConfig(Nm=3, Ndelta=2).Np == 6
+
+
+def test_exhaustive_budget_is_enforced_with_a_hint():
+    with pytest.raises(PneumpcConfigError, match=r"5\*\*8 = 390625.*solver='bnb' or a smaller Nm"):
+        DVMPCConfig(Nm=8, Ndelta=1, solver="exhaustive")
+    DVMPCConfig(Nm=8, Ndelta=1, solver="bnb")          # fine for the tree search
+
+
+@pytest.mark.parametrize("key", ["w_bi", "w_i", "w_v", "w_p", "w_cv"])
+def test_negative_or_nan_weights_rejected(key):
+    with pytest.raises(PneumpcConfigError, match=key):
+        DVMPCConfig(**{key: -1e-3})
+    with pytest.raises(PneumpcConfigError, match=key):
+        DVMPCConfig(**{key: math.nan})
+
+
+def test_unknown_solver_and_keys_rejected():
+    with pytest.raises(PneumpcConfigError, match="solver"):
+        DVMPCConfig(solver="sphere")
+    with pytest.raises(PneumpcConfigError, match="unknown DVMPC config key.*'w_b'"):
+        DVMPCConfig.from_dict({"Nm": 3, "w_b": 1.0})
+    with pytest.raises(PneumpcConfigError, match="Nm"):
+        DVMPCConfig(Nm=0)
+
+
+def test_weights_of_the_other_controller_rejected():
+    with pytest.raises(PneumpcConfigError, match="w_i is not a weight of DVMPC3P"):
+        DVMPC3P(DVMPCConfig(w_i=1.0))
+    with pytest.raises(PneumpcConfigError, match="w_p is not a weight of DVMPC3V"):
+        DVMPC3V(DVMPCConfig(w_p=1.0))
+
+
+def test_presets_are_the_published_tables():
+    c = preset("ptest5")
+    assert (c.Np, c.Nm, c.Ndelta, c.w_bi, c.w_v, c.w_p) == (6, 3, 2, 0.45, 1.7e-4, 9.0e-5)
+    c = preset("VTest6", Nm=5)
+    assert (c.Np, c.Nm, c.Ndelta, c.w_i, c.w_cv) == (15, 5, 3, 1.0, 1.5e-3)
+    with pytest.raises(PneumpcConfigError, match="unknown DVMPC preset"):
+        preset("PTest9")
+
+
+# ------------------------------------------------------------------ fallbacks
+@pytest.mark.parametrize("field,value,why", [
+    ("y", math.nan, "y=nan is not finite"),
+    ("pa", math.inf, "pa=inf is not finite"),
+    ("pb", -5.0, "pb=-5 outside"),
+    ("y", 0.5, "y=0.5 outside"),
+    ("pt", math.nan, "pt=nan"),
+])
+def test_bad_measurement_falls_back_to_m1(field, value, why):
+    c = DVMPC3V(preset("VTest6"))
+    mode = c.step(_meas(**{field: value}), np.full(c.window_length, 0.08))
+    assert mode == 1
+    assert why in c.last_solve.fallback
+    # the next good sample solves normally again
+    c.step(_meas(), np.full(c.window_length, 0.08))
+    assert c.last_solve.fallback == ""
+
+
+def test_dpc_ignores_nan_tank_pressure():
+    c = DVMPC3P(preset("PTest4"))
+    c.step(_meas(pt=math.nan), np.full(c.window_length, 0.08))
+    assert c.last_solve.fallback == ""
+
+
+def test_nan_setpoint_window_falls_back_and_short_window_raises():
+    c = DVMPC3P(preset("PTest4"))
+    w = np.full(c.window_length, 0.08)
+    w[-1] = math.nan
+    assert c.step(_meas(), w) == 1 and "setpoint" in c.last_solve.fallback
+    with pytest.raises(PneumpcInputError, match="needs 12"):
+        c.step(_meas(), w[:5])
+
+
+def test_last_solve_reports_solver_details():
+    c = DVMPC3P(preset("PTest4"))
+    c.warmup()
+    mode = c.step(_meas(y=0.03), np.full(c.window_length, 0.06))
+    info = c.last_solve
+    assert info.mode == mode and info.sequence[0] == mode and len(info.sequence) == 3
+    assert info.nodes > 0 and info.solve_ms > 0 and info.step_ms >= info.solve_ms
+    assert math.isfinite(info.cost) and info.fallback == "" and info.solver == "bnb"
+
+
+# ------------------------------------------------------------------ delays
+def test_no_delay_optimises_from_the_current_sample():
+    c = DVMPC3V(preset("VTest6"), NO_DELAY)
+    assert c.d == 0 and c.window_length == c.config.Np + 1
+    c.step(_meas(), np.full(c.window_length, 0.05))
+    assert c.last_solve.fallback == ""
+
+
+def test_delay_changes_the_choice_as_expected():
+    """At rest on the setpoint, after two samples commanding M2 (charge A). Without
+    delay those commands are history (already in the measured state): stay (M1).
+    With d = 2 they are still to come: counter them by exhausting A (M4)."""
+    chosen = {}
+    for params in (NO_DELAY, DEFAULT_PARAMS):
+        c = DVMPC3V(preset("VTest6"), params)
+        c.step(_meas(), np.full(c.window_length, 0.05))     # sample k-2 ...
+        c._cmd[-1] = 1                                       # ... commanded M2
+        c.step(_meas(), np.full(c.window_length, 0.05))     # sample k-1 ...
+        c._cmd[-1] = 1                                       # ... commanded M2
+        chosen[params.timing.delay] = c.step(_meas(), np.full(c.window_length, 0.05))
+    assert chosen[0] == 1
+    assert chosen[2] == 4
+
+
+def test_reset_forgets_history():
+    c = DVMPC3P(preset("PTest4"))
+    c.step(_meas(y=0.03), np.full(c.window_length, 0.06))
+    c.reset()
+    assert list(c._cmd) == [0] * len(c._cmd) and math.isnan(c._y_prev)
+
+
+# ------------------------------------------------------------------ supervisor
+def test_supervisor_hysteresis():
+    s = TankSupervisor()
+    assert s.update(2.1e5) is False
+    assert s.update(1.6e5) is False       # inside the band: unchanged
+    assert s.update(1.49e5) is True       # below 150 kPa: on
+    assert s.update(1.9e5) is True        # inside the band: stays on
+    assert s.update(2.0e5) is False       # at 200 kPa: off
+
+
+def test_sensor_lag_compensation_flag():
+    with pytest.raises(PneumpcConfigError, match="sensor_lag_compensation"):
+        DVMPCConfig(sensor_lag_compensation=1)
+    c = DVMPC3V(preset("VTest6", sensor_lag_compensation=True))
+    c.step(_meas(pa=1.5e5), np.full(c.window_length, 0.05))
+    c.step(_meas(pa=1.6e5), np.full(c.window_length, 0.05))
+    assert c.last_solve.fallback == ""
+
+
+class _Spy:
+    """Wraps a solver and keeps the last problem."""
+
+    def __init__(self, inner):
+        self.inner, self.prob = inner, None
+
+    def solve(self, prob):
+        self.prob = prob
+        return self.inner.solve(prob)
+
+
+@pytest.mark.parametrize("params,d", [(NO_DELAY, 0), (DEFAULT_PARAMS, 2)])
+def test_horizon_alignment_with_and_without_delay(params, d):
+    """SPEC 5.1: cost step i compares the prediction at t_k + (d+i) Ts with the
+    setpoint at that time; the d delay steps use the modes already commanded."""
+    c = DVMPC3P(preset("PTest4"), params)
+    spy = _Spy(c.solver)
+    c.solver = spy
+    window = 0.03 + 1e-3 * np.arange(c.window_length)      # yd(t_k + j Ts), all different
+    commanded = []
+    for _ in range(3):
+        commanded.append(c.step(_meas(y=0.03), window) - 1)
+    prob = spy.prob
+    assert prob.committed.tolist() == commanded[len(commanded) - 1 - d:len(commanded) - 1]
+    np.testing.assert_array_equal(prob.yd, window[d + 1:d + 1 + c.config.Np])
