@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pandas as pd
@@ -10,8 +11,12 @@ import pytest
 
 from pneumpc.cli import main
 from pneumpc.errors import PneumpcInputError
-from pneumpc.plant import DPCPlant, VCPlant, make_plant, parse_schedule, run_open_loop
+from pneumpc.params import DEFAULT_PARAMS
+from pneumpc.plant import (DPCPlant, PlantOptions, VCPlant, make_plant, parse_schedule,
+                           run_open_loop)
 from pneumpc.plant.openloop import COLUMNS
+
+DEFAULT_RES = DEFAULT_PARAMS.timing.encoder_resolution
 
 
 def _cli(args):
@@ -92,3 +97,62 @@ def test_cli_calibrate_prints_json(capsys):
     assert _cli(["calibrate", "--no-search"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert abs(out["current"]["residual_time"]) < 0.05
+
+
+# ------------------------------------------------------------------ review B1
+@pytest.mark.parametrize("flag,on", [
+    (True, True), (False, False), (np.bool_(True), True), (1, True), (0, False),
+    (1.0, True), (np.int64(0), False), ("off", False), ("OFF", False), ("on", True),
+    (" P ", True), ("0", False), ("1", True), ("no", False), ("yes", True),
+])
+def test_pump_flag_accepts_bools_zero_one_and_the_on_off_strings(flag, on):
+    assert parse_schedule([(1, 0.5, flag)]) == [(1, 0.5, on)]
+
+
+@pytest.mark.parametrize("flag", [math.nan, 2, -1, 0.5, "maybe", "offf", None, [1]])
+def test_pump_flag_rejects_anything_else_naming_the_item(flag):
+    with pytest.raises(PneumpcInputError, match=r"schedule item \(1, 0\.5"):
+        parse_schedule([(1, 0.5, flag)])
+
+
+def test_off_string_really_switches_the_vc_pump_off():
+    res = run_open_loop(VCPlant(), [(1, 0.3, "off")])
+    assert res.energy["pump_A"] == 0.0 and np.all(res.data["pump_on_cmd"][:-1] == 0.0)
+
+
+@pytest.mark.parametrize("dur", [0.004, 0.005, 0.015, 0.3049, 1e-9])
+def test_durations_that_are_not_whole_periods_are_rejected(dur):
+    with pytest.raises(PneumpcInputError, match="whole number of control periods"):
+        parse_schedule([(2, dur)], Ts=0.01)
+    with pytest.raises(PneumpcInputError, match="whole number of control periods"):
+        run_open_loop(DPCPlant(), [(1, 0.02), (2, dur)])
+
+
+def test_whole_period_durations_survive_decimal_round_off():
+    # 0.3 / 0.01 = 29.999999999999996 and 0.07 / 0.01 = 7.000000000000001
+    assert parse_schedule("M2:0.3,M1:0.07", Ts=0.01) == [(2, 0.3, False), (1, 0.07, False)]
+    res = run_open_loop(DPCPlant(), "M2:0.3,M1:0.07,M3:0.01")
+    assert len(res.data["t_s"]) == 30 + 7 + 1 + 1
+    assert list(res.data["mode_cmd"][:-1]) == [2] * 30 + [1] * 7 + [3]
+
+
+# ------------------------------------------------------------------ review F2
+def test_continued_run_starts_from_the_measured_not_the_true_state():
+    # noise on and the pressure filters unsettled: row 0 of a continued run must hold the
+    # plant's own reading at that sample (quantised, filtered, noisy), as every later row
+    plant = DPCPlant(options=PlantOptions(noise_y=4e-6, noise_p=200.0, noise_n=3.0))
+    plant.reset(y=0.0301, pa=250e3, pa_meas=101325.0, seed=5)
+    last = None
+    for _ in range(7):
+        last = plant.step(2)
+    truth = plant.true_state()
+    res = run_open_loop(plant, "M1:0.05", reset=False)
+    d = res.data
+    assert d["t_s"][0] == pytest.approx(0.07)
+    for col, key in (("y_m", "y"), ("pa_Pa", "pa"), ("pb_Pa", "pb"), ("n_a_rpm", "n_a"),
+                     ("n_b_rpm", "n_b")):
+        assert d[col][0] == getattr(last, key), col
+    assert d["y_m"][0] != truth["y"] and d["pa_Pa"][0] != truth["pa"]
+    assert d["y_true_m"][0] == truth["y"] and d["pa_true_Pa"][0] == truth["pa"]
+    counts = d["y_m"][0] / DEFAULT_RES
+    assert counts == pytest.approx(round(counts), abs=1e-6)  # encoder-quantised

@@ -271,3 +271,106 @@ def test_mismatch_knobs_act_in_the_expected_direction():
         return p.masses()["exhausted_EV1"]
 
     assert vented(0.5) < vented(1.0) < vented(2.0)
+
+
+# ------------------------------------------------------------------ ARX delay (review F1)
+def _speeds_and_applied_inputs(p, cmds):
+    """Step ``p`` through ``cmds`` ((mode, pump_on) pairs); return the measured speeds
+    n[0..N] and the ARX inputs u_A, u_B in force in each period k = 0..N-1 [RPM]."""
+    n = [(p.measure().n_a, p.measure().n_b)]
+    u = []
+    for m, s in cmds:
+        meas = p.step(m, s)
+        n.append((meas.n_a, meas.n_b))
+        am, ap = p.applied
+        if p.circuit == "DPC":
+            u.append((4300.0 if am == 2 else 0.0, 4300.0 if am == 3 else 0.0))
+        else:
+            u.append((4300.0 if ap else 0.0, 0.0))
+    return np.array(n), np.array(u)
+
+
+@pytest.mark.parametrize("arx_delay", [2, 1, 0])
+@pytest.mark.parametrize("cls", [DPCPlant, VCPlant])
+def test_plant_speeds_equal_arx_simulate_on_the_applied_input(cls, arx_delay):
+    from pneumpc.models.pump import arx_simulate
+
+    params = with_overrides(DEFAULT_PARAMS, {"pumps.A.arx.delay": arx_delay,
+                                             "pumps.B.arx.delay": arx_delay})
+    rng = np.random.default_rng(3)
+    cmds = [(int(rng.integers(1, 6)), bool(rng.integers(0, 2))) for _ in range(20)]
+    cmds = [c for c in cmds for _ in range(int(rng.integers(1, 8)))][:120]
+    p = cls(params)
+    p.reset()
+    n, u = _speeds_and_applied_inputs(p, cmds)
+    for j, pump in enumerate((params.pumps.A, params.pumps.B)):
+        ref = arx_simulate(u[:, j], pump.arx)           # n[k] for k = 0..N-1, zero history
+        assert np.max(ref) > 1000.0 or (cls is VCPlant and j == 1)
+        np.testing.assert_allclose(n[:-1, j], ref, rtol=1e-12, atol=1e-9)
+
+
+def test_arx_delay_zero_puts_the_first_speed_step_at_the_sample_the_input_applies():
+    # the reviewer's case: S_p commanded at t_0 is in force from t_2 (u[2] = 4300); with
+    # ARX delay 0, n[2] = b0 u[2] = 0.0143 * 4300 = 61.49 RPM (with delay 2 it is n[4])
+    params = with_overrides(DEFAULT_PARAMS, {"pumps.A.arx.delay": 0})
+    p = VCPlant(params)
+    p.reset()
+    speeds = [p.step(1, True).n_a for _ in range(3)]  # n[1], n[2], n[3]
+    assert speeds[0] == 0.0
+    assert speeds[1] == pytest.approx(0.0143 * 4300, rel=1e-12)
+    assert speeds[2] == pytest.approx(1.7770 * 0.0143 * 4300 + 0.0143 * 4300, rel=1e-12)
+
+
+@pytest.mark.parametrize("cls,pump", [(DPCPlant, "A"), (DPCPlant, "B"), (VCPlant, "A")])
+def test_arx_delay_zero_without_an_actuation_delay_is_refused(cls, pump):
+    params = with_overrides(DEFAULT_PARAMS, {f"pumps.{pump}.arx.delay": 0,
+                                             "timing.d_sw": 0, "timing.d_hw": 0})
+    with pytest.raises(PneumpcConfigError, match=rf"pumps\.{pump}\.arx\.delay = 0"):
+        cls(params)
+
+
+def test_vc_ignores_pump_b_arx_delay():
+    # VC has no pump B: its ARX delay of 0 is harmless without an actuation delay
+    params = with_overrides(DEFAULT_PARAMS, {"pumps.B.arx.delay": 0,
+                                             "timing.d_sw": 0, "timing.d_hw": 0})
+    p = VCPlant(params)
+    p.reset()
+    assert p.step(1, True).n_a == 0.0
+
+
+# ------------------------------------------------------------------ measure() (review F2)
+def test_measure_returns_the_current_reading_without_stepping_or_drawing_noise():
+    opt = PlantOptions(noise_y=5e-6, noise_p=300.0, noise_n=5.0)
+    a, b = VCPlant(options=opt), VCPlant(options=opt)
+    m0 = a.reset(seed=4, pt=250e3, y=0.03)
+    b.reset(seed=4, pt=250e3, y=0.03)
+    assert a.measure() == m0
+    for k in range(15):
+        ma = a.step(2, True)
+        assert a.measure() == ma and a.measure() == ma   # same reading, no new noise
+        assert a.time == pytest.approx((k + 1) * 0.01)   # and no stepping
+        assert b.step(2, True) == ma                      # b never called measure()
+
+
+def test_plant_base_measure_is_additive_and_names_the_backend():
+    class Rig(Plant):
+        circuit = "DPC"
+
+        def reset(self, **initial):
+            return None
+
+        def step(self, mode, pump_on=False):
+            return None
+
+        @property
+        def time(self):
+            return 0.0
+
+        def energy(self):
+            return {}
+
+        def true_state(self):
+            return {}
+
+    with pytest.raises(NotImplementedError, match="Rig"):
+        Rig().measure()  # an older backend still instantiates; measure() says what to do

@@ -42,6 +42,38 @@ import math
 import numpy as np
 from numba import njit
 
+# packed-parameter slots: the single map of pneumpc.models.packed (numba freezes
+# module-level int globals, imported or not, as compile-time constants)
+from pneumpc.models.packed import (
+    G_K,
+    G_NTANK,
+    G_PATM,
+    G_R,
+    G_RHO0,
+    G_T,
+    G_T0,
+    G_T1,
+    GEO_AA,
+    GEO_AB,
+    GEO_L,
+    GEO_M,
+    GEO_VA0,
+    GEO_VB0,
+    GEO_VT,
+    GEO_VT0,
+    GEO_YMAX,
+    GEO_YMIN,
+    PB_NMAX,
+    PB_NMIN,
+    PB_PMAX,
+    PB_PMIN,
+    PB_WMAX,
+    PB_WMIN,
+    VC_B,
+    VC_CC,
+    VC_CU,
+    VC_POWER,
+)
 from pneumpc.plant._inline import (
     acceleration_nb,
     arx_step,
@@ -76,12 +108,13 @@ N_OPTS = 18
 # ---------------------------------------------------------------- status
 OK, ERR_NONFINITE, ERR_PRESSURE = 0, 1, 2
 
-# packed indices (copied from pneumpc.models.packed to keep numba globals simple)
-G_K, G_R, G_T, G_T0, G_T1, G_PATM, G_RHO0, G_NTANK = range(8)
-(GEO_AA, GEO_AB, GEO_AROD, GEO_L, GEO_YMIN, GEO_YMAX,
- GEO_VA0, GEO_VB0, GEO_VT, GEO_VT0, GEO_M) = range(11)
-VC_CC, VC_CU, VC_B, VC_POWER = range(4)
-PB_NMIN, PB_NMAX, PB_PMIN, PB_PMAX, PB_WMIN, PB_WMAX, PB_SET = range(7)
+
+
+@njit(inline="always")
+def _laminar_flow(hi, r, cc, cu, b, rho0, T0, T1, r_lam):  # pragma: no cover - compiled
+    """Laminar end-zone of ``orifice_flow`` [kg/s], for ``r = p_low/p_high > r_lam``:
+    the ISO 6358 flow at ``r_lam`` (upstream ``hi`` [Pa]) scaled linearly to 0 at ``r = 1``."""
+    return iso6358_flow(hi, r_lam * hi, cc, cu, b, rho0, T0, T1) * (1.0 - r) / (1.0 - r_lam)
 
 
 @njit(cache=True)
@@ -117,7 +150,7 @@ def orifice_flow(p_up, p_down, cc, cu, b, rho0, T0, T1, r_lam, force, blend):  #
     if blend > 0.0 and cc != cu and b < r < b + blend:
         mc = iso6358_flow(hi, 0.0, cc, cu, b, rho0, T0, T1)  # choked value
         if r > r_lam:
-            mu = iso6358_flow(hi, r_lam * hi, cc, cu, b, rho0, T0, T1) * (1.0 - r) / (1.0 - r_lam)
+            mu = _laminar_flow(hi, r, cc, cu, b, rho0, T0, T1, r_lam)
         else:
             mu = iso6358_flow(hi, lo, cc, cu, b, rho0, T0, T1)
         xi = (r - b) / blend
@@ -125,7 +158,7 @@ def orifice_flow(p_up, p_down, cc, cu, b, rho0, T0, T1, r_lam, force, blend):  #
         return m if p_up >= p_down else -m
     if r_lam >= 1.0 or r <= r_lam:
         return iso6358_flow(p_up, p_down, cc, cu, b, rho0, T0, T1)
-    m = iso6358_flow(hi, r_lam * hi, cc, cu, b, rho0, T0, T1) * (1.0 - r) / (1.0 - r_lam)
+    m = _laminar_flow(hi, r, cc, cu, b, rho0, T0, T1, r_lam)
     return m if p_up >= p_down else -m
 
 
@@ -581,7 +614,8 @@ def _locate(xa, xe, xm, t, span, ev, stuck, vdir, lock, cv1, cv2, ev1, ev2, spd,
 
 
 @njit(cache=True)
-def advance_period(x, n_hist, u_hist, u_a, u_b, cv1, cv2, ev1, ev2, coil, e_valve,
+def advance_period(x, n_hist, u_hist, u_a, u_b, u_next_a, u_next_b, cv1, cv2, ev1, ev2,
+                   coil, e_valve,
                    gas, geom, valves, coil_decay, pump_flow, pump_power, pump_bounds,
                    arx_a, arx_b, arx_delay, fr_static, fr_pos, fr_neg, Ts,
                    opts, n_sub, h, x_last):  # pragma: no cover - compiled
@@ -593,6 +627,10 @@ def advance_period(x, n_hist, u_hist, u_a, u_b, cv1, cv2, ev1, ev2, coil, e_valv
     n_hist : (2, na) past speeds per pump, most recent first (n[k], n[k-1], ...) [RPM].
     u_hist : (2, nu) applied speed inputs, most recent first (u[k-1], ...) [RPM]; the
         new inputs ``u_a``, ``u_b`` (in force during this period) are pushed first.
+    u_next_a, u_next_b : inputs that will be in force during the *next* period,
+        u[k+1] [RPM] (the head of the actuation delay line), NaN when not known yet
+        (no actuation delay). Only an ARX delay of 0 reads them: n[k+1] then
+        depends on u[k+1] (the plant refuses ARX delay 0 without an actuation delay).
     cv1, cv2, ev1, ev2 : 0/1 valve states in force during the period (after the delay).
     coil : (4,) coil powers p_i[k-1] -> p_i[k] [W]; e_valve : (4,) valve energy [J].
     x_last : (N_STATE,) scratch: the state at the start of the current sub-step
@@ -605,18 +643,25 @@ def advance_period(x, n_hist, u_hist, u_a, u_b, cv1, cv2, ev1, ev2, coil, e_valv
         non-finite value or a pressure (or thermal mass) <= 0; ``x`` is then
         invalid -- the caller keeps the state at the start of the period.
     """
-    # 1. motor speeds at Ts (SPEC 2.6): push u[k], compute n[k+1] from u[k+1-delay]
+    # 1. motor speeds at Ts (SPEC 2.6): push u[k], compute n[k+1] from u[k+1-delay-j];
+    #    ucat = (u[k+1], u[k], u[k-1], ...) is the input history as arx_step indexes it
+    #    for the output n[k+1] (ucat[delay + j] = u[k+1-delay-j]), exactly for any delay >= 0
+    nu = u_hist.shape[1]
     for p in range(2):
-        for j in range(u_hist.shape[1] - 1, 0, -1):
+        for j in range(nu - 1, 0, -1):
             u_hist[p, j] = u_hist[p, j - 1]
     u_hist[0, 0] = u_a
     u_hist[1, 0] = u_b
+    ucat = np.empty((2, nu + 1))
+    ucat[0, 0] = u_next_a
+    ucat[1, 0] = u_next_b
+    for p in range(2):
+        for j in range(nu):
+            ucat[p, j + 1] = u_hist[p, j]
     n0a = n_hist[0, 0]
     n0b = n_hist[1, 0]
-    da = arx_delay[0] - 1 if arx_delay[0] >= 1 else 0
-    db = arx_delay[1] - 1 if arx_delay[1] >= 1 else 0
-    n1a = arx_step(n_hist[0], u_hist[0], arx_a[0], arx_b[0], da)
-    n1b = arx_step(n_hist[1], u_hist[1], arx_a[1], arx_b[1], db)
+    n1a = arx_step(n_hist[0], ucat[0], arx_a[0], arx_b[0], arx_delay[0])
+    n1b = arx_step(n_hist[1], ucat[1], arx_a[1], arx_b[1], arx_delay[1])
     interp = opts[O_INTERP] > 0.5
 
     # 2. coil power filter per sample (SPEC 2.5), energy over the period

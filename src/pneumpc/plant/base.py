@@ -69,6 +69,17 @@ class Plant(abc.ABC):
     def time(self) -> float:
         """Current time ``t_k`` [s]."""
 
+    def measure(self) -> Measurement:
+        """The measurement at the current sample ``t_k``, without stepping (additive
+        member: backends that do not provide it raise ``NotImplementedError``).
+
+        Simulated plants return the reading that :meth:`reset` or the last
+        :meth:`step` returned; a real rig reads its sensors.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} does not implement Plant.measure(); read the "
+            f"sensors there and return a Measurement at the current sample")
+
     @abc.abstractmethod
     def energy(self) -> dict[str, float]:
         """Electrical energy used since reset [J].

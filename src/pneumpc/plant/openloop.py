@@ -6,8 +6,10 @@
 
 A schedule is a list of ``(mode, duration_s)`` or ``(mode, duration_s,
 pump_on)`` tuples, or a string ``"M2:0.3,M1:1.0"`` (a VC pump switch is
-written ``"M1:2.0:P"``, i.e. a third field ``P``/``1``/``on``). Durations
-are rounded to whole control periods.
+written ``"M1:2.0:P"``, i.e. a third field ``P``/``1``/``on``). Each
+duration must be a whole number of control periods ``Ts`` (to within
+1e-6 of a period, which absorbs decimal round-off such as ``0.3/0.01 =
+29.999999999999996``); anything else is an error, never silently rounded.
 """
 
 from __future__ import annotations
@@ -39,16 +41,45 @@ COLUMNS = (
 
 _ON = {"p", "1", "on", "true", "pump", "yes"}
 _OFF = {"0", "off", "false", "no", ""}
+_PERIOD_TOL = 1e-6  # a duration may differ from a whole number of periods by this many periods
 
 
-def parse_schedule(schedule: str | Sequence[Sequence[Any]]) -> list[tuple[int, float, bool]]:
+def _pump_flag(flag: Any, item: Any) -> bool:
+    """``pump_on`` of a schedule item: a bool, the number 0 or 1, or an on/off string."""
+    if isinstance(flag, (bool, np.bool_)):
+        return bool(flag)
+    if isinstance(flag, (int, float, np.integer, np.floating)) and flag in (0, 1):
+        return bool(flag)  # NaN compares unequal to both and is refused below
+    if isinstance(flag, str):
+        f = flag.strip().lower()
+        if f in _ON:
+            return True
+        if f in _OFF:
+            return False
+    raise PneumpcInputError(
+        f"schedule item {item!r}: pump flag {flag!r} must be True/False, 0/1, or one of "
+        f"{sorted(_ON - {''})} (on) / {sorted(_OFF - {''})} (off)")
+
+
+def parse_schedule(schedule: str | Sequence[Sequence[Any]], *,
+                   Ts: float | None = None) -> list[tuple[int, float, bool]]:
     """Normalise a schedule to ``[(mode 1..5, duration_s, pump_on), ...]``.
+
+    Parameters
+    ----------
+    schedule : str or list
+        See the module docstring.
+    Ts : float, optional
+        Control period [s]. When given, every duration must be a whole
+        number (>= 1) of periods, to within 1e-6 of a period.
 
     Raises
     ------
     PneumpcInputError
-        For an unknown mode, a non-positive or non-finite duration, or a
-        malformed string, naming the offending item.
+        For an unknown mode, a non-positive or non-finite duration, a
+        duration that is not a whole number of periods ``Ts``, a pump flag
+        that is not a bool, 0/1 or an on/off string, or a malformed string,
+        naming the offending item.
     """
     items: list[Sequence[Any]]
     if isinstance(schedule, str):
@@ -89,8 +120,17 @@ def parse_schedule(schedule: str | Sequence[Sequence[Any]]) -> list[tuple[int, f
                 or not math.isfinite(float(d)) or float(d) <= 0:
             raise PneumpcInputError(
                 f"schedule item {tuple(it)!r}: duration must be a finite number > 0 s")
-        p = bool(it[2]) if len(it) == 3 else False
-        out.append((m, float(d), p))
+        d = float(d)
+        if Ts is not None:
+            n = round(d / Ts)
+            if n < 1 or abs(d / Ts - n) > _PERIOD_TOL:
+                lo = max(1, math.floor(d / Ts))
+                raise PneumpcInputError(
+                    f"schedule item {tuple(it)!r}: duration {d!r} s is not a whole number of "
+                    f"control periods Ts = {Ts!r} s; use e.g. {lo * Ts:.6g} s or "
+                    f"{(lo + 1) * Ts:.6g} s")
+        p = _pump_flag(it[2], tuple(it)) if len(it) == 3 else False
+        out.append((m, d, p))
     if not out:
         raise PneumpcInputError("the schedule is empty; give at least one (mode, duration_s)")
     return out
@@ -193,8 +233,8 @@ def run_open_loop(plant: Plant, schedule: str | Sequence[Sequence[Any]], *,
         A DPC or VC plant (any :class:`~pneumpc.plant.base.Plant`).
     schedule : str or list
         ``"M2:0.3,M1:1.0"`` or ``[(2, 0.3), (1, 1.0)]``; VC pump switch as a
-        third element (``"M1:6.5:P"``, ``(1, 6.5, True)``). Durations [s] are
-        rounded to whole periods ``Ts``.
+        third element (``"M1:6.5:P"``, ``(1, 6.5, True)``; a bool, 0/1 or an
+        on/off string). Durations [s] must be whole numbers of periods ``Ts``.
     reset : bool
         Reset the plant first (with ``initial``); False continues from its state.
     initial : dict, optional
@@ -204,11 +244,11 @@ def run_open_loop(plant: Plant, schedule: str | Sequence[Sequence[Any]], *,
     -------
     OpenLoopResult
     """
-    sched = parse_schedule(schedule)
     Ts = float(plant.params.timing.Ts)
+    sched = parse_schedule(schedule, Ts=Ts)
     cmds: list[tuple[int, bool]] = []
     for m, d, p in sched:
-        cmds.extend([(m, p)] * max(1, int(round(d / Ts))))
+        cmds.extend([(m, p)] * round(d / Ts))  # a whole number >= 1 (parse_schedule)
     n = len(cmds)
     data = {c: np.full(n + 1, np.nan) for c in COLUMNS}
     meas = plant.reset(**(initial or {})) if reset else None
@@ -246,11 +286,14 @@ def run_open_loop(plant: Plant, schedule: str | Sequence[Sequence[Any]], *,
             data["mode_applied"][k] = am
             data["pump_on_applied"][k] = float(ap)
 
-    if meas is None:
-        from pneumpc.plant.base import Measurement
+    if meas is None:  # continuing: the plant's current reading (never the true state)
+        try:
+            meas = plant.measure()
+        except NotImplementedError:
+            from pneumpc.plant.base import Measurement
 
-        s = plant.true_state()
-        meas = Measurement(plant.time, s["y"], s["pa"], s["pb"], s["pt"], s["n_a"], s["n_b"])
+            nan = math.nan
+            meas = Measurement(plant.time, nan, nan, nan, nan, nan, nan)  # not measured
     record(0, meas)
     for k, (m, p) in enumerate(cmds):
         data["mode_cmd"][k] = m

@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
+from pneumpc.models.cylinder import volume_a, volume_b
 from pneumpc.models.packed import pack
 from pneumpc.modes import MODE_VALVES, N_MODES, mode_index
 from pneumpc.params import DEFAULT_PARAMS, VALVE_NAMES, SystemParams
@@ -74,6 +75,19 @@ class SimulatedPlant(Plant):
         self.sub_step = self.Ts / self.n_sub
         self.delay = int(tm.delay)
         self._res = float(tm.encoder_resolution)
+        # ARX delay 0 (SPEC 2.6 form n[k] = ... + b0 u[k]): n[k+1], needed at t_k to
+        # integrate the period, depends on u[k+1], the input of the next period. The
+        # actuation delay line knows it (the command is already issued); without one
+        # it is not known yet and the model cannot be run causally.
+        if self.delay == 0:
+            for name in ("A", "B") if self._dpc else ("A",):
+                if getattr(params.pumps, name).arx.delay == 0:
+                    raise PneumpcConfigError(
+                        f"pumps.{name}.arx.delay = 0 needs an actuation delay: with "
+                        f"timing.d_sw + timing.d_hw = 0 the speed n[k+1] depends on the input "
+                        f"u[k+1] commanded only at t_(k+1), after the plant has to integrate "
+                        f"[t_k, t_(k+1)]; set pumps.{name}.arx.delay >= 1 or "
+                        f"timing.d_sw + timing.d_hw >= 1")
 
         pk = pack(params)
         geom = pk.geom.copy()
@@ -193,8 +207,8 @@ class SimulatedPlant(Plant):
         x[kn.X_PT] = p["pt"]
         R, T = g.R, g.T
         A_a, A_b = geo.A_a, geo.A_b
-        V_a = A_a * y + geo.V_a0
-        V_b = A_b * (geo.L - y) + geo.V_b0
+        V_a = volume_a(y, A_a, geo.V_a0)
+        V_b = volume_b(y, A_b, geo.L, geo.V_b0)
         x[kn.X_MA] = p["pa"] * V_a / (R * T)
         x[kn.X_MB] = p["pb"] * V_b / (R * T)
         x[kn.X_MT] = 0.0 if self._dpc else p["pt"] * (geo.V_t + geo.V_t0) / (R * T)
@@ -216,7 +230,8 @@ class SimulatedPlant(Plant):
         self._applied: tuple[int, bool] = (0, False)
         self._k = 0
         self._failed = False
-        return self._measure()
+        self._meas = self._measure()
+        return self._meas
 
     # ------------------------------------------------------------------ step
     def step(self, mode: int, pump_on: bool = False) -> Measurement:
@@ -254,17 +269,14 @@ class SimulatedPlant(Plant):
         ami, apon = fifo.popleft()
         self._applied = (ami, apon)
         cv1, cv2, ev1, ev2 = _MODE_VALVES_INT[ami]
-        if self._dpc:
-            u_a = self._n_set[0] if ami == 1 else 0.0
-            u_b = self._n_set[1] if ami == 2 else 0.0
-        else:
-            u_a = self._n_set[0] if apon else 0.0
-            u_b = 0.0
+        u_a, u_b = self._speed_inputs(ami, apon)
+        # inputs of the next period (head of the delay line), read by an ARX delay of 0
+        u_na, u_nb = self._speed_inputs(*fifo[0]) if fifo else (math.nan, math.nan)
         x = self._x
         self._x_prev[:] = x
         pk = self._pk
         status = kn.advance_period(
-            x, self._n_hist, self._u_hist, u_a, u_b, cv1, cv2, ev1, ev2,
+            x, self._n_hist, self._u_hist, u_a, u_b, u_na, u_nb, cv1, cv2, ev1, ev2,
             self._coil, self._e_valve, pk.gas, pk.geom, pk.valves, pk.coil_decay,
             pk.pump_flow, pk.pump_power, pk.pump_bounds, pk.arx_a, pk.arx_b, pk.arx_delay,
             pk.fr_static, pk.fr_pos, pk.fr_neg, pk.Ts, self._opts, self.n_sub, self.sub_step,
@@ -281,9 +293,26 @@ class SimulatedPlant(Plant):
                 last_good_state=good,
             )
         self._k += 1
-        return self._measure()
+        self._meas = self._measure()
+        return self._meas
+
+    def _speed_inputs(self, mi: int, pon: bool) -> tuple[float, float]:
+        """ARX inputs u_A, u_B [RPM] while mode index ``mi`` (0..4) and switch ``pon`` are in
+        force: DPC runs pump A in M2 and pump B in M3; VC runs pump A while S_p is on."""
+        if self._dpc:
+            return (self._n_set[0] if mi == 1 else 0.0, self._n_set[1] if mi == 2 else 0.0)
+        return (self._n_set[0] if pon else 0.0, 0.0)
 
     # ------------------------------------------------------------------ sensors
+    def measure(self) -> Measurement:
+        """The measurement at the current sample ``t_k``, without stepping.
+
+        It is the reading :meth:`reset` or the last :meth:`step` returned (the
+        sensors are sampled once per period: with noise on, calling this again
+        returns the same reading and draws no new noise).
+        """
+        return self._meas
+
     def _measure(self) -> Measurement:
         x = self._x
         y = x[kn.X_Y]
@@ -330,8 +359,8 @@ class SimulatedPlant(Plant):
     def _state_dict(self, x: np.ndarray, t: float) -> dict[str, float]:
         g, geo = self.params.gas, self.params.geometry
         y = float(x[kn.X_Y])
-        V_a = geo.A_a * y + geo.V_a0
-        V_b = geo.A_b * (geo.L - y) + geo.V_b0
+        V_a = volume_a(y, geo.A_a, geo.V_a0)
+        V_b = volume_b(y, geo.A_b, geo.L, geo.V_b0)
         V_t = geo.V_t + geo.V_t0
         thermal = self.options.thermal
         T = g.T
