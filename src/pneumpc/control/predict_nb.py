@@ -26,18 +26,18 @@ from pneumpc.control.layout import (
     X_EP, X_EV, X_NA, X_NB, X_PA, X_PB, X_PC, X_PT, X_SIZE, X_SP, X_UA, X_UB, X_V, X_Y,
 )
 # the component kernels of pneumpc.models, compiled for inlining (same source; D-C6)
-from pneumpc.control._inline import (
-    acceleration as acceleration_nb,
+from pneumpc.models.inline import (
+    acceleration_nb,
     arx_step,
-    dpa_dt as dpa_dt_nb,
-    dpb_dt as dpb_dt_nb,
+    dpa_dt_nb,
+    dpb_dt_nb,
     friction_force_kernel,
     iso6358_flow,
-    pneumatic_force as pneumatic_force_nb,
+    pneumatic_force_nb,
     pump_flow_kernel,
     pump_power_kernel,
-    tank_dpdt_prediction as tank_dpdt_prediction_nb,
-    tank_mass_flow as tank_mass_flow_nb,
+    tank_dpdt_prediction_nb,
+    tank_mass_flow_nb,
 )
 
 __all__ = ["valve_flow_nb", "pump_flow_nb", "pump_power_nb", "acceleration_at_nb",

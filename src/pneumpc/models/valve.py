@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from scipy.signal import lfilter
 
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.models._broadcast import broadcast_apply
@@ -159,6 +158,8 @@ def valve_power_trace(
     ndarray, shape (N, 4)
         Coil power per valve per sample [W].
     """
+    from scipy.signal import lfilter  # imported here: keeps `import pneumpc` fast
+
     vs = valves if valves is not None else DEFAULT_PARAMS.valves
     u = np.asarray(commands, dtype=np.float64)
     if u.ndim != 2 or u.shape[1] != 4:

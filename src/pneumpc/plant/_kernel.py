@@ -74,7 +74,7 @@ from pneumpc.models.packed import (
     VC_CU,
     VC_POWER,
 )
-from pneumpc.plant._inline import (
+from pneumpc.models.inline import (
     acceleration_nb,
     arx_step,
     coil_power_step,
