@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pneumpc.errors import PneumpcInputError
-from pneumpc.ident import fit_arx, fit_percentage, k_step_predict
+from pneumpc.ident import fit_arx, fit_arx_orders, fit_percentage, k_step_predict
 from pneumpc.models import arx_simulate
 from pneumpc.params import ARXParams
 
@@ -63,3 +63,50 @@ def test_too_few_samples_for_orders():
         fit_arx(data, orders=(4, 3, 5))
     with pytest.raises(PneumpcInputError, match="too few samples"):
         fit_arx(data)  # the default selection grid needs more data too
+
+
+@pytest.mark.parametrize("orders", [(2.0, 1, 2), (2, 1.5, 2), ("2", 1, 2), (2, 1), (2, 0, 2), (2, 1, -1), 2])
+def test_bad_orders_are_input_errors(arx_data, orders):
+    """Non-integer orders (even 2.0) used to reach range() and raise a bare TypeError."""
+    with pytest.raises(PneumpcInputError, match="orders"):
+        fit_arx(arx_data["A"].frame, orders=orders)
+
+
+def test_bad_ranges_are_input_errors(arx_data):
+    with pytest.raises(PneumpcInputError, match="three integers"):
+        fit_arx(arx_data["A"].frame, na_range=[1.0, 2.0])
+    with pytest.raises(PneumpcInputError, match="must not be empty"):
+        fit_arx(arx_data["A"].frame, delay_range=[])
+    y = arx_data["A"].frame.speed_rpm.to_numpy()
+    with pytest.raises(PneumpcInputError, match="three integers"):
+        fit_arx_orders(y, y, 2.0, 1, 2)
+
+
+def test_numpy_integer_orders_accepted(arx_data):
+    fit = fit_arx(arx_data["A"].frame, orders=tuple(np.array([2, 1, 2])))
+    assert (fit.na, fit.nb, fit.params.delay) == (2, 1, 2)
+
+
+@pytest.mark.parametrize("pump", ["A", "B"])
+def test_fp_is_out_of_sample(arx_data, pump):
+    """fp_k scores the model estimated on the estimation part only, on the validation part (SPEC 8).
+
+    It used to score the whole-record refit, whose coefficients had seen the
+    validation part. The refit is still what ``params`` returns.
+    """
+    d = arx_data[pump].frame
+    y, u = d.speed_rpm.to_numpy(), d.setpoint_rpm.to_numpy()
+    fit = fit_arx(d)
+    est = fit_arx_orders(y[:fit.split], u[:fit.split], fit.na, fit.nb, fit.params.delay)
+    assert fit.params_estimation == est
+    assert fit.params == fit_arx_orders(y, u, fit.na, fit.nb, fit.params.delay)
+    for k in (1, 6, 9):
+        yh = k_step_predict(y, u, est, k)
+        yh[:fit.split] = np.nan
+        assert fit.fp[k] == fit_percentage(y, yh)
+    # the selection's own score of the chosen structure is the same out-of-sample number
+    chosen = [c for c in fit.candidates
+              if (c["na"], c["nb"], c["delay"]) == (fit.na, fit.nb, fit.params.delay)]
+    assert chosen[0]["fp_val_9"] == fit.fp[9]
+    j = fit.to_dict()
+    assert j["estimation_model"]["a"] == list(est.a) and "out-of-sample" in j["fp_model"]

@@ -126,3 +126,92 @@ def test_cli_nan_exit_2(tmp_path, capsys, pump_frame):
         main(["identify", "pump", str(path), "--out", str(tmp_path / "o")])
     assert exc.value.code == 2
     assert "row(s) 3" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kappa", [0.0, -1.0, 0.99, 1.5, float("nan"), float("inf"), "x"])
+def test_pump_kappa_checked(pump_frame, kappa):
+    """kappa = 0 used to crash with a raw ValueError, kappa = -1 to return a zero-flow 'fit'."""
+    with pytest.raises(PneumpcInputError, match=r"kappa .* \[1, K = 1.4\]"):
+        fit_pump(pump_frame, kappa=kappa)
+
+
+@pytest.mark.parametrize("kappa", [1.0, 1.4])
+def test_pump_kappa_range_ends_accepted(pump_frame, kappa):
+    assert np.isfinite(fit_pump(pump_frame, kappa=kappa).meanae_kPa)
+
+
+@pytest.mark.parametrize("volume", [0.0, -2e-3, float("inf"), float("nan")])
+def test_pump_volume_checked(pump_frame, volume):
+    with pytest.raises(PneumpcInputError, match="tank volume must be a finite number > 0"):
+        fit_pump(pump_frame, tank_volume=volume)
+
+
+@pytest.fixture(scope="module")
+def valve_frame():
+    return ex.simulate_valve_test(seed=11).frame
+
+
+@pytest.mark.parametrize("kappa", [0.0, -1.0, 1.5, float("nan")])
+def test_valve_kappa_checked(valve_frame, kappa):
+    """fit_valve_pair(kappa=0) used to say the data 'never reach the choked regime'."""
+    with pytest.raises(PneumpcInputError, match=r"kappa .* \[1, K = 1.4\]"):
+        fit_valve_pair(valve_frame, kappa=kappa)
+
+
+@pytest.mark.parametrize("volume", [0.0, float("inf"), float("nan")])
+def test_valve_volume_checked(valve_frame, volume):
+    with pytest.raises(PneumpcInputError, match="receiver volume must be a finite number > 0"):
+        fit_valve_pair(valve_frame, volume=volume)
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"charge_name": "EV1"}, "charge_name must name a charge valve, one of CV1, CV2; got 'EV1'"),
+    ({"charge_name": "CV3"}, "charge_name"),
+    ({"exhaust_name": "CV2"}, "exhaust_name must name an exhaust valve, one of EV1, EV2; got 'CV2'"),
+    ({"exhaust_name": None}, "exhaust_name"),
+])
+def test_valve_names_checked(valve_frame, kw, match):
+    with pytest.raises(PneumpcInputError, match=match):
+        fit_valve_pair(valve_frame, **kw)
+
+
+def test_valve_uses_the_checked_sample_period(valve_frame):
+    """fit_valve and predict_receiver use the median period, not t[1] - t[0].
+
+    The first step is made 0.9 % long (within the 1 % uniformity tolerance):
+    the results must not change at all.
+    """
+    from pneumpc.ident.valve import fit_valve, predict_receiver
+
+    f = valve_frame
+    t = f.time_s.to_numpy().copy()
+    t_bad = t.copy()
+    t_bad[0] -= 0.009 * (t[1] - t[0])
+    args = (f.p_supply_Pa.to_numpy(), f.p_receiver_Pa.to_numpy(), f.charge.to_numpy(), "charge")
+    grid = np.array([0.49, 0.50, 0.51])  # a short b grid keeps this fast
+    good, pred_good = fit_valve(t, *args, volume=574e-6, b_grid=grid)
+    bad, pred_bad = fit_valve(t_bad, *args, volume=574e-6, b_grid=grid)
+    assert bad.params == good.params
+    np.testing.assert_array_equal(pred_bad, pred_good)
+    np.testing.assert_array_equal(predict_receiver(t_bad, *args[:3], good.params, "charge", volume=574e-6),
+                                  predict_receiver(t, *args[:3], good.params, "charge", volume=574e-6))
+
+
+@pytest.mark.parametrize("args,match", [
+    (["identify", "pump", "{pump}", "--kappa", "0"], "kappa"),
+    (["identify", "pump", "{pump}", "--kappa", "-1"], "kappa"),
+    (["identify", "pump", "{pump}", "--tank-volume", "inf"], "tank volume"),
+    (["identify", "valve", "{valve}", "--volume", "inf"], "receiver volume"),
+])
+def test_cli_bad_kappa_and_volume_exit_2(tmp_path, capsys, pump_frame, valve_frame, args, match):
+    """--kappa 0 used to end with a raw ValueError (exit code 1)."""
+    paths = {"pump": tmp_path / "pump.csv", "valve": tmp_path / "valve.csv"}
+    pump_frame.to_csv(paths["pump"], index=False)
+    valve_frame.to_csv(paths["valve"], index=False)
+    argv = [a.format(**paths) for a in args] + ["--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and match in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

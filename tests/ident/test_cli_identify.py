@@ -53,6 +53,7 @@ def test_pump_cli(sims, tmp_path):
     for key in ("speed_bounds_rpm", "pressure_bounds_Pa", "power_bounds_W"):
         assert len(j[key]) == 2 and j[key][0] < j[key][1]
     assert j["meanae_kPa"] <= j["maxae_kPa"]
+    assert j["prediction_record"] == "training record (in-sample)"
     p = load_params(out / "params.toml")
     assert list(p.pumps.A.flow_coeffs) == pytest.approx(j["flow_coeffs"])
     assert p.pumps.A.P_max == pytest.approx(j["pressure_bounds_Pa"][1])
@@ -90,3 +91,13 @@ def test_bad_option_exit_2(sims, tmp_path, capsys):
     code = _run(["identify", "arx", str(sims["arx"]), "--out", str(tmp_path / "x"), "--orders", "2,1"])
     assert code == 2
     assert "three integers" in capsys.readouterr().err
+
+
+def test_pump_cli_validation_record(sims, tmp_path, capsys):
+    val = tmp_path / "val.csv"
+    _ok(["identify", "simulate", "pump", "--out", str(val), "--seed", "4"])
+    out = tmp_path / "pump_val"
+    _ok(["identify", "pump", str(sims["pump"]), "--out", str(out), "--validation", str(val)])
+    assert "(validation record)" in capsys.readouterr().out
+    j = json.loads((out / "params.json").read_text())
+    assert j["prediction_record"] == "validation record" and j["meanae_kPa"] < 0.2

@@ -151,12 +151,17 @@ def arx_cmd(data: Path, out: Path, pump: str, orders: str | None, max_na: int, m
 @click.option("--tank-volume", type=float, default=2.0e-3, show_default=True,
               help="Volume the pump fills, tank plus tubes [m^3].")
 @click.option("--kappa", type=float, default=None,
-              help="Polytropic index of the fixed-volume relation (default: gas.n_tank).")
+              help="Polytropic index of the fixed-volume relation, 1 (isothermal) to 1.4 "
+                   "(adiabatic) (default: gas.n_tank = 1).")
 @click.option("--n-max", type=float, default=None, help="Speed normalisation bound [RPM] (default: data max).")
 @click.option("--pressure-bounds", default=None, help="P_min,P_max [Pa] (default: the data's range).")
 @click.option("--power-max", type=float, default=None, help="Power normalisation bound [W] (default: data max).")
+@click.option("--validation", "validation", default=None, type=click.Path(dir_okay=False, path_type=Path),
+              help="A second pump test record for the 10-step prediction errors "
+                   "(default: the training record, in-sample).")
 def pump_cmd(data: Path, out: Path, pump: str, tank_volume: float, kappa: float | None,
-             n_max: float | None, pressure_bounds: str | None, power_max: float | None) -> None:
+             n_max: float | None, pressure_bounds: str | None, power_max: float | None,
+             validation: Path | None) -> None:
     """Pump flow and power surfaces with their normalisation bounds.
 
     Columns: time_s, speed_rpm, p_tank_Pa, power_W.
@@ -172,8 +177,9 @@ def pump_cmd(data: Path, out: Path, pump: str, tank_volume: float, kappa: float 
         if len(pb) != 2:
             raise PneumpcInputError(f"--pressure-bounds takes two numbers MIN,MAX in Pa; got {pressure_bounds!r}")
     fit = fit_pump(data, tank_volume=tank_volume, pump=pump.upper(), kappa=kappa, n_max=n_max,
-                   pressure_bounds=pb, power_max=power_max)
-    click.echo(f"pump {pump.upper()}: 10-step pressure prediction MEANAE {fit.meanae_kPa:.3f} kPa, "
+                   pressure_bounds=pb, power_max=power_max, validation_data=validation)
+    where = "in-sample" if fit.prediction_in_sample else "validation record"
+    click.echo(f"pump {pump.upper()}: 10-step pressure prediction ({where}) MEANAE {fit.meanae_kPa:.3f} kPa, "
                f"MAXAE {fit.maxae_kPa:.3f} kPa; surface RMSE {fit.flow_rmse_kg_s:.3g} kg/s, "
                f"{fit.power_rmse_W:.3g} W")
     _write(out, fit.to_dict(), fit.to_params_dict(pump.upper()), fit, f"pump {pump.upper()} surfaces")

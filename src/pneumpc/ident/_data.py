@@ -18,7 +18,8 @@ import pandas as pd
 
 from pneumpc.errors import PneumpcInputError
 
-__all__ = ["read_table", "as_frame", "columns", "sample_period", "write_table"]
+__all__ = ["read_table", "as_frame", "columns", "sample_period", "write_table", "check_kappa",
+           "check_volume"]
 
 #: relative tolerance on the sample period before data count as non-uniform
 UNIFORM_RTOL = 0.01
@@ -145,3 +146,32 @@ def sample_period(t: np.ndarray, procedure: str) -> float:
             f"{UNIFORM_RTOL:.0%}); resample the data to a uniform grid"
         )
     return ts
+
+
+def check_kappa(kappa: Any, K: float) -> float:
+    """The index of the fixed-volume relation, checked: finite, in [1, K] [-].
+
+    1 is an isothermal tank, ``K`` (1.4 for air) an adiabatic one; nothing
+    outside that range describes air in a rigid tank.
+    """
+    try:
+        k = float(kappa)
+    except (TypeError, ValueError):
+        k = float("nan")
+    if not (np.isfinite(k) and 1.0 <= k <= K):
+        raise PneumpcInputError(
+            f"kappa (the polytropic index of the fixed-volume relation) must be a finite number in "
+            f"[1, K = {K:g}] (1 isothermal, {K:g} adiabatic); got {kappa!r}"
+        )
+    return k
+
+
+def check_volume(volume: Any, what: str) -> float:
+    """A tank volume, checked: finite and > 0 [m^3]."""
+    try:
+        v = float(volume)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not (np.isfinite(v) and v > 0.0):
+        raise PneumpcInputError(f"the {what} volume must be a finite number > 0 m^3, got {volume!r}")
+    return v

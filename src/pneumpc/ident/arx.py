@@ -10,8 +10,10 @@ Orders and delay are chosen by *validation fit*: every candidate on the
 grid is fitted on the first part of the record and scored by its
 9-step-ahead fit percentage on the rest; among the candidates within
 ``tol_fp`` percentage points of the best, the one with the fewest
-coefficients (then the better score) wins. The chosen structure is then
-refitted on the whole record.
+coefficients (then the better score) wins. The reported fit percentages
+are those of the chosen structure estimated on the first part and scored
+on the rest (out-of-sample, the validation fit of SPEC 8); the returned
+coefficients are then refitted on the whole record.
 
 Fit percentage of a k-step-ahead prediction ``n^`` (SPEC 8)::
 
@@ -21,6 +23,7 @@ Fit percentage of a k-step-ahead prediction ``n^`` (SPEC 8)::
 from __future__ import annotations
 
 import itertools
+import operator
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -61,6 +64,7 @@ def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -
     -------
     ARXParams
     """
+    na, nb, delay = _check_structure((na, nb, delay))
     k0 = _lag0(na, nb, delay)
     n = y.size
     need = SAMPLES_PER_COEFF * (na + nb)
@@ -126,9 +130,14 @@ class ARXFit:
     Attributes
     ----------
     params : ARXParams
-        The chosen model, ready for :func:`pneumpc.models.arx_simulate`.
+        The chosen structure refitted on the whole record, ready for
+        :func:`pneumpc.models.arx_simulate`.
     fp : dict
-        Fit percentage [%] on the validation part for k = 1, 6, 9.
+        Out-of-sample fit percentage [%] for k = 1, 6, 9: the chosen
+        structure estimated on the estimation part only
+        (``params_estimation``) and scored on the validation part.
+    params_estimation : ARXParams
+        The chosen structure estimated on the estimation part (the model ``fp`` scores).
     candidates : list of dict
         Every (na, nb, delay) tried with its validation FP for k = 9 [%].
     split : int
@@ -142,6 +151,7 @@ class ARXFit:
     time_s: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     speed_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     setpoint_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    params_estimation: ARXParams | None = None
 
     @property
     def na(self) -> int:
@@ -152,11 +162,14 @@ class ARXFit:
         return len(self.params.b)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON form: ``na, nb, delay, a, b, fp_1, fp_6, fp_9`` (FP in %)."""
+        """JSON form: ``na, nb, delay, a, b, fp_1, fp_6, fp_9`` (FP in %, out-of-sample)."""
         return {
             "na": self.na, "nb": self.nb, "delay": self.params.delay,
             "a": list(self.params.a), "b": list(self.params.b),
             **{f"fp_{k}": self.fp[k] for k in HORIZONS},
+            "fp_model": "estimated on the estimation part, scored on the validation part (out-of-sample)",
+            "estimation_model": ({"a": list(self.params_estimation.a), "b": list(self.params_estimation.b)}
+                                 if self.params_estimation is not None else None),
             "dc_gain": self.params.dc_gain,
             "validation_start_s": float(self.time_s[self.split]) if self.time_s is not None else None,
             "candidates": self.candidates,
@@ -168,7 +181,10 @@ class ARXFit:
                                          "delay": self.params.delay}}}}
 
     def plot(self, ax: Any = None) -> Any:
-        """Measured speed and the 1-, 6-, 9-step-ahead predictions on the validation part."""
+        """Measured speed and the 1-, 6-, 9-step-ahead predictions on the validation part.
+
+        The predictions are those ``fp`` scores: the estimation-part model's.
+        """
         import matplotlib.pyplot as plt
 
         if ax is None:
@@ -179,14 +195,28 @@ class ARXFit:
         sl = slice(self.split, min(self.split + 1500, y.size))
         ax.plot(t[sl], u[sl], color="0.85", lw=1, label="setpoint")
         ax.plot(t[sl], y[sl], color="k", lw=1.2, label="measured")
+        scored = self.params_estimation if self.params_estimation is not None else self.params
         for k in HORIZONS:
-            yh = k_step_predict(y, u, self.params, k)
+            yh = k_step_predict(y, u, scored, k)
             ax.plot(t[sl], yh[sl], lw=0.9, label=f"{k}-step ahead (FP {self.fp[k]:.1f} %)")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("motor speed [RPM]")
-        ax.set_title(f"ARX na={self.na}, nb={self.nb}, delay={self.params.delay} (validation part)")
+        ax.set_title(f"ARX na={self.na}, nb={self.nb}, delay={self.params.delay}: validation part, "
+                     f"model estimated on the estimation part")
         ax.legend(fontsize=8)
         return fig
+
+
+def _check_structure(s: tuple[Any, ...]) -> tuple[int, int, int]:
+    """(na, nb, delay) as Python ints; integers only (not 2.0), na >= 1, nb >= 1, delay >= 0."""
+    try:
+        vals = tuple(operator.index(v) for v in s)
+    except TypeError:
+        vals = ()
+    if len(vals) != 3 or vals[0] < 1 or vals[1] < 1 or vals[2] < 0:
+        raise PneumpcInputError(
+            f"ARX orders must be three integers na >= 1, nb >= 1, delay >= 0; got {s!r}")
+    return vals  # type: ignore[return-value]
 
 
 def fit_arx(
@@ -230,11 +260,16 @@ def fit_arx(
         raise PneumpcInputError("setpoint_rpm is constant; the ARX needs an exciting input (e.g. PRBS 0/4300 RPM)")
     n = y.size
     split = int(round(n * (1.0 - validation_fraction)))
-    structures = [tuple(orders)] if orders is not None else list(
-        itertools.product(na_range, nb_range, delay_range))
-    for s in structures:
-        if len(s) != 3 or any(int(v) != v or v < 0 for v in s) or s[0] < 1 or s[1] < 1:
-            raise PneumpcInputError(f"ARX orders must be integers na >= 1, nb >= 1, delay >= 0; got {s}")
+    try:
+        structures = [tuple(orders)] if orders is not None else list(
+            itertools.product(na_range, nb_range, delay_range))
+    except TypeError:
+        raise PneumpcInputError(
+            f"orders must be a sequence (na, nb, delay) and na_range, nb_range, delay_range sequences "
+            f"of integers; got orders={orders!r}") from None
+    structures = [_check_structure(s) for s in structures]
+    if not structures:
+        raise PneumpcInputError("na_range, nb_range and delay_range must not be empty")
     max_lag = max(_lag0(*s) for s in structures)
     max_coef = max(s[0] + s[1] for s in structures)
     need_val = max(HORIZONS) + max_lag + 20
@@ -264,11 +299,13 @@ def fit_arx(
     near = [i for i, sc in enumerate(scores) if np.isfinite(sc) and sc >= best - tol_fp]
     pick = min(near, key=lambda i: (cands[i]["na"] + cands[i]["nb"], -scores[i]))
     c = cands[pick]
-    model = fit_arx_orders(y, u, c["na"], c["nb"], c["delay"])  # final fit on the whole record
+    # validation fit (SPEC 8): the model estimated on the first part only, scored on the rest
+    est = fit_arx_orders(y_est, u_est, c["na"], c["nb"], c["delay"])
     fp = {}
     for k in HORIZONS:
-        yh = k_step_predict(y, u, model, k)
+        yh = k_step_predict(y, u, est, k)
         yh[:split] = np.nan
         fp[k] = fit_percentage(y, yh)
+    model = fit_arx_orders(y, u, c["na"], c["nb"], c["delay"])  # final fit on the whole record
     return ARXFit(params=model, fp=fp, candidates=cands, split=split, time_s=t, speed_rpm=y,
-                  setpoint_rpm=u)
+                  setpoint_rpm=u, params_estimation=est)

@@ -4,7 +4,9 @@ From position and chamber pressures sampled while the carriage moves and
 dwells:
 
 1. pneumatic force ``F_p = Pa A_a - Pb A_b - P_atm A_rod`` (SPEC 2.2) from
-   the pressures shifted one sample earlier (sensor lag);
+   the pressures shifted one sample earlier (sensor lag); steps 1-3 run on
+   each run of a stacked table separately (:func:`friction_samples`), so
+   no shift, difference or filter reaches from one run into another;
 2. acceleration: the second difference of position through a 20 Hz
    first-order low-pass, applied zero-phase (:func:`scipy.signal.sosfiltfilt`)
    so that it adds no lag; the same filter is applied to ``F_p`` so that
@@ -29,10 +31,12 @@ dwells:
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from numba import njit
 from scipy.linalg import lstsq
 from scipy.optimize import linprog
@@ -45,7 +49,7 @@ from pneumpc.ident._mech import mech_step
 from pneumpc.models.cylinder import pneumatic_force
 from pneumpc.params import DEFAULT_PARAMS, FrictionParams, Gas, Geometry
 
-__all__ = ["FRICTION_COLUMNS", "FrictionFit", "fit_friction", "dynamic_terms"]
+__all__ = ["FRICTION_COLUMNS", "FrictionFit", "fit_friction", "friction_samples", "dynamic_terms"]
 
 FRICTION_COLUMNS = ("time_s", "y_m", "pa_Pa", "pb_Pa")
 #: optional column numbering the runs when several are stacked in one table
@@ -58,6 +62,8 @@ MIN_STATIC_BINS = 5
 MIN_DYNAMIC_BINS = 10
 VALIDATION_WINDOW_S = 0.5
 REST_ATOL_M = 1e-7
+#: shortest run of a stacked table [samples]
+MIN_RUN_SAMPLES = 20
 
 
 def dynamic_terms(y: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -214,6 +220,159 @@ def _dynamic_bins(y: np.ndarray, v: np.ndarray, F: np.ndarray, X: np.ndarray) ->
     return {k: val[keep] for k, val in out.items()}
 
 
+def _run_bounds(frame: Any, t: np.ndarray) -> tuple[np.ndarray, float]:
+    """Row ranges of the runs ([bounds[i], bounds[i+1])) and the common sample period [s]."""
+    if RUN_COLUMN in frame.columns:
+        run = columns(frame, (RUN_COLUMN,), "friction")[RUN_COLUMN]
+        cuts = np.flatnonzero(np.diff(run) != 0) + 1
+        bounds = np.concatenate([[0], cuts, [t.size]]).astype(np.int64)
+        for a, z in zip(bounds[:-1], bounds[1:]):
+            if z - a < MIN_RUN_SAMPLES:
+                raise PneumpcInputError(
+                    f"friction run {run[a]:g} (data rows {a}..{z - 1}) has only {z - a} sample(s); "
+                    f"each run needs at least {MIN_RUN_SAMPLES}: merge or drop it")
+        periods = [sample_period(t[a:z], f"friction (run {run[a]:g}; rows counted within the run)")
+                   for a, z in zip(bounds[:-1], bounds[1:])]
+        ts = float(np.median(periods))
+        if max(abs(p_ - ts) for p_ in periods) > 0.01 * ts:
+            raise PneumpcInputError("all runs must share one sample period; resample them to a common rate")
+        return bounds, ts
+    return np.array([0, t.size], dtype=np.int64), sample_period(t, "friction")
+
+
+def _run_estimates(y: np.ndarray, pa: np.ndarray, pb: np.ndarray, ts: float, M: float, geo: Geometry,
+                   g: Gas, force_estimate: str, sh: int, tau: float | None) -> dict[str, np.ndarray]:
+    """Per-sample estimates of one run: ``fp`` (shifted F_p), ``ff`` (F_f), ``vel``, ``rest``, ``near_rest``.
+
+    Everything here sees only the run's own samples, so stacking runs cannot
+    mix them: a value whose stencil (shift, difference, filter) would reach
+    past either end of the run is NaN.
+    """
+    n = y.size
+    if tau is not None:
+        # undo a first-order sensor filter: p = p_m + tau dp_m/dt (exact for a first-order lag)
+        pa = pa + tau * np.gradient(pa, ts)
+        pb = pb + tau * np.gradient(pb, ts)
+    # pneumatic force from the pressures sh samples later: they describe sample k (sensor lag)
+    fp = np.full(n, np.nan)
+    fp[: n - sh] = pneumatic_force(pa[sh:], pb[sh:], geo.A_a, geo.A_b, g.P_atm)
+    acc = np.full(n, np.nan)
+    acc[1:-1] = (y[2:] - 2.0 * y[1:-1] + y[:-2]) / ts**2
+    # velocity: five-point central difference (flat gain up to ~15 Hz, unlike the
+    # three-point one, which under-reads the fast part of the motion by ~10 %)
+    vel = np.full(n, np.nan)
+    vel[2:-2] = (-y[4:] + 8.0 * y[3:-1] - 8.0 * y[1:-3] + y[:-4]) / (12.0 * ts)
+    if force_estimate == "triangular":
+        # the second difference's own kernel; NaN wherever one of its three inputs is NaN
+        fp_tri = np.full(n, np.nan)
+        fp_tri[1:-1] = fp[:-2] / 6.0 + 2.0 * fp[1:-1] / 3.0 + fp[2:] / 6.0
+        ff = fp_tri - M * acc
+    else:  # "lowpass" or "spec": 20 Hz first-order low-pass, zero-phase, on the finite part only
+        sos = butter(1, LOWPASS_HZ, fs=1.0 / ts, output="sos")
+        inner = slice(1, n - 1)
+        acc_f = np.full(n, np.nan)
+        acc_f[inner] = sosfiltfilt(sos, acc[inner])
+        fp_f = fp.copy()
+        if force_estimate == "lowpass":
+            fin = slice(1, min(n - 1, n - sh))  # fp is finite on [0, n - sh)
+            fp_f[:] = np.nan
+            fp_f[fin] = sosfiltfilt(sos, fp[fin])
+        ff = fp_f - M * acc_f  # F_f = F_p - M yddot (SPEC 8)
+    rest = np.zeros(n, dtype=bool)
+    rest[1:-1] = (np.abs(y[2:] - y[1:-1]) < REST_ATOL_M) & (np.abs(y[1:-1] - y[:-2]) < REST_ATOL_M)
+    # moving samples next to a rest sample straddle stick/slip; leave them out
+    near_rest = np.convolve(rest.astype(float), np.ones(5), mode="same") > 0
+    # and so do samples next to a reversal (friction flips sign inside the kernel)
+    flip = np.zeros(n, dtype=bool)
+    sv = np.sign(np.nan_to_num(vel))
+    flip[1:] = sv[1:] * sv[:-1] < 0
+    near_rest |= np.convolve(flip.astype(float), np.ones(4), mode="same") > 0
+    return {"fp": fp, "ff": ff, "vel": vel, "rest": rest, "near_rest": near_rest}
+
+
+def _estimates(data: Any, mass: float | None, geometry: Geometry | None, gas: Gas | None,
+               force_estimate: str, shift_samples: int, pressure_filter_hz: float | None) -> dict[str, Any]:
+    """Checked input and per-sample estimates of every run, concatenated."""
+    frame = as_frame(data)
+    cols = columns(frame, FRICTION_COLUMNS, "friction")
+    t = cols["time_s"]
+    # several runs in one table: an optional integer column "run"; time is uniform within each
+    bounds, ts = _run_bounds(frame, t)
+    geo = geometry if geometry is not None else DEFAULT_PARAMS.geometry
+    g = gas if gas is not None else DEFAULT_PARAMS.gas
+    M = geo.M if mass is None else float(mass)
+    if not M > 0:
+        raise PneumpcInputError(f"the moving mass must be > 0 kg, got {mass!r}")
+    y, pa, pb = cols["y_m"], cols["pa_Pa"], cols["pb_Pa"]
+    n = y.size
+    if n < 500:
+        raise PneumpcInputError(
+            f"too few samples for the friction fit: {n}, need at least 500 (SPEC 6.4 uses eight "
+            "runs of several seconds at 100 Hz)")
+    if np.any(pa <= 0) or np.any(pb <= 0):
+        raise PneumpcInputError("pa_Pa and pb_Pa must be absolute and > 0 Pa (gauge pressure or kPa given?)")
+    if 1.0 / ts <= 2.0 * LOWPASS_HZ:
+        raise PneumpcInputError(
+            f"the sample rate {1 / ts:g} Hz is too low for the {LOWPASS_HZ:g} Hz low-pass; sample at 100 Hz")
+    if np.ptp(y) < 0.01:
+        raise PneumpcInputError(
+            f"the carriage moves over only {np.ptp(y) * 1e3:.1f} mm; the friction fit needs motion over the range")
+    tau = None
+    if pressure_filter_hz is not None:
+        if not (np.isfinite(pressure_filter_hz) and pressure_filter_hz > 0):
+            raise PneumpcInputError(
+                f"pressure_filter_hz must be a finite value > 0 Hz, got {pressure_filter_hz!r}")
+        tau = 1.0 / (2.0 * np.pi * pressure_filter_hz)
+    try:
+        sh = operator.index(shift_samples)
+    except TypeError:
+        sh = -1
+    if not 0 <= sh <= 5:
+        raise PneumpcInputError(f"shift_samples must be an integer in 0..5, got {shift_samples!r}")
+    if force_estimate not in ("triangular", "lowpass", "spec"):
+        raise PneumpcInputError(
+            f"force_estimate must be 'triangular', 'lowpass' or 'spec', got {force_estimate!r}")
+    parts = [_run_estimates(y[a:z], pa[a:z], pb[a:z], ts, M, geo, g, force_estimate, sh, tau)
+             for a, z in zip(bounds[:-1], bounds[1:])]
+    est = {k: np.concatenate([p_[k] for p_ in parts]) for k in parts[0]}
+    est.update(t=t, y=y, ts=ts, M=M, geo=geo, bounds=bounds, frame=frame)
+    return est
+
+
+def friction_samples(
+    data: Any,
+    *,
+    mass: float | None = None,
+    geometry: Geometry | None = None,
+    gas: Gas | None = None,
+    force_estimate: str = "triangular",
+    shift_samples: int = 1,
+    pressure_filter_hz: float | None = None,
+) -> pd.DataFrame:
+    """Per-sample force estimates that :func:`fit_friction` bins (SPEC 8, steps 1-3).
+
+    Parameters are those of :func:`fit_friction`. Each run of a stacked
+    table is processed on its own, so a run's rows come out the same
+    whether it is fitted alone or stacked with others.
+
+    Returns
+    -------
+    DataFrame
+        One row per sample: ``time_s`` [s], ``y_m`` [m], ``v_m_s`` [m/s]
+        (five-point central difference), ``fp_N`` (pneumatic force from
+        the shifted pressures) [N], ``ff_N`` (friction estimate
+        ``F_p - M yddot``) [N], ``rest`` (position unchanged from the
+        sample before to the one after); ``run`` when the input has it.
+        NaN where a stencil would reach past either end of a run.
+    """
+    e = _estimates(data, mass, geometry, gas, force_estimate, shift_samples, pressure_filter_hz)
+    out = {"time_s": e["t"], "y_m": e["y"], "v_m_s": e["vel"], "fp_N": e["fp"], "ff_N": e["ff"],
+           "rest": e["rest"]}
+    if RUN_COLUMN in e["frame"].columns:
+        out = {RUN_COLUMN: e["frame"][RUN_COLUMN].to_numpy(), **out}
+    return pd.DataFrame(out)
+
+
 def fit_friction(
     data: Any,
     *,
@@ -234,7 +393,8 @@ def fit_friction(
         Columns ``time_s`` [s], ``y_m`` [m], ``pa_Pa``, ``pb_Pa`` [Pa abs];
         uniform sampling (100 Hz nominal). Several runs may be stacked in
         one table with an integer column ``run``; time must then be uniform
-        within each run, and nothing is differentiated across runs.
+        within each run, and each run is processed on its own (nothing is
+        shifted, differentiated or filtered across runs).
     mass : float, optional
         Moving mass [kg]; ``geometry.M`` by default.
     geometry : Geometry, optional
@@ -252,7 +412,9 @@ def fit_friction(
     min_bin_count : int
         Dynamic bins with fewer samples are left out of the fit.
     shift_samples : int
-        Pressures are shifted this many samples earlier (sensor lag; 1 in SPEC 8).
+        Pressures are shifted this many samples earlier (sensor lag; 1 in
+        SPEC 8); the last ``shift_samples`` samples of each run then have
+        no force estimate.
     pressure_filter_hz : float, optional
         Corner of a first-order (RC) filter in front of the pressure
         sensors [Hz]; when given, the filter is inverted
@@ -263,96 +425,13 @@ def fit_friction(
     -------
     FrictionFit
     """
-    frame = as_frame(data)
-    cols = columns(frame, FRICTION_COLUMNS, "friction")
-    t = cols["time_s"]
-    # several runs in one table: an optional integer column "run"; time is uniform within each
-    if RUN_COLUMN in frame.columns:
-        run = columns(frame, (RUN_COLUMN,), "friction")[RUN_COLUMN]
-        cuts = np.flatnonzero(np.diff(run) != 0) + 1
-        bounds = np.concatenate([[0], cuts, [t.size]])
-        periods = [sample_period(t[a:z], f"friction (run {run[a]:g}; rows counted within the run)") for a, z in zip(bounds[:-1], bounds[1:])]
-        ts = float(np.median(periods))
-        if max(abs(p_ - ts) for p_ in periods) > 0.01 * ts:
-            raise PneumpcInputError("all runs must share one sample period; resample them to a common rate")
-    else:
-        cuts = np.zeros(0, dtype=int)
-        ts = sample_period(t, "friction")
-    geo = geometry if geometry is not None else DEFAULT_PARAMS.geometry
-    g = gas if gas is not None else DEFAULT_PARAMS.gas
-    M = geo.M if mass is None else float(mass)
-    if not M > 0:
-        raise PneumpcInputError(f"the moving mass must be > 0 kg, got {mass!r}")
-    y, pa, pb = cols["y_m"], cols["pa_Pa"], cols["pb_Pa"]
+    e = _estimates(data, mass, geometry, gas, force_estimate, shift_samples, pressure_filter_hz)
+    y, fp, ff, vel, rest, near_rest = e["y"], e["fp"], e["ff"], e["vel"], e["rest"], e["near_rest"]
+    ts, M, geo, bounds = e["ts"], e["M"], e["geo"], e["bounds"]
+    cuts = bounds[1:-1]
     n = y.size
-    if n < 500:
-        raise PneumpcInputError(
-            f"too few samples for the friction fit: {n}, need at least 500 (SPEC 6.4 uses eight "
-            "runs of several seconds at 100 Hz)")
-    if np.any(pa <= 0) or np.any(pb <= 0):
-        raise PneumpcInputError("pa_Pa and pb_Pa must be absolute and > 0 Pa (gauge pressure or kPa given?)")
-    if 1.0 / ts <= 2.0 * LOWPASS_HZ:
-        raise PneumpcInputError(
-            f"the sample rate {1 / ts:g} Hz is too low for the {LOWPASS_HZ:g} Hz low-pass; sample at 100 Hz")
-    if np.ptp(y) < 0.01:
-        raise PneumpcInputError(
-            f"the carriage moves over only {np.ptp(y) * 1e3:.1f} mm; the friction fit needs motion over the range")
-
-    if pressure_filter_hz is not None:
-        # undo a first-order sensor filter: p = p_m + tau dp_m/dt (exact for a first-order lag)
-        if not pressure_filter_hz > 0:
-            raise PneumpcInputError(f"pressure_filter_hz must be > 0 Hz, got {pressure_filter_hz!r}")
-        tau = 1.0 / (2.0 * np.pi * pressure_filter_hz)
-        pa = pa + tau * np.gradient(pa, ts)
-        pb = pb + tau * np.gradient(pb, ts)
-    # pneumatic force from the pressures shift_samples later: they describe sample k (sensor lag)
-    fp = np.full(n, np.nan)
-    sh = int(shift_samples)
-    if sh < 0 or sh > 5:
-        raise PneumpcInputError(f"shift_samples must be an integer in 0..5, got {shift_samples!r}")
-    fp[: n - sh] = pneumatic_force(pa[sh:], pb[sh:], geo.A_a, geo.A_b, g.P_atm)
-    acc = np.full(n, np.nan)
-    acc[1:-1] = (y[2:] - 2.0 * y[1:-1] + y[:-2]) / ts**2
-    # velocity: five-point central difference (flat gain up to ~15 Hz, unlike the
-    # three-point one, which under-reads the fast part of the motion by ~10 %)
-    vel = np.full(n, np.nan)
-    vel[2:-2] = (-y[4:] + 8.0 * y[3:-1] - 8.0 * y[1:-3] + y[:-4]) / (12.0 * ts)
-    sos = butter(1, LOWPASS_HZ, fs=1.0 / ts, output="sos")
-    inner = slice(1, n - 1)
-    fp_tri = fp.copy()
-    fp_tri[1:-1] = fp[:-2] / 6.0 + 2.0 * fp[1:-1] / 3.0 + np.nan_to_num(fp[2:]) / 6.0
-    fp_tri[-2] = np.nan
-    if force_estimate == "triangular":
-        ff = fp_tri - M * acc
-    elif force_estimate in ("lowpass", "spec"):
-        acc_f = np.full(n, np.nan)
-        acc_f[inner] = sosfiltfilt(sos, acc[inner])
-        fp_f = fp.copy()
-        if force_estimate == "lowpass":
-            fp_f[inner] = sosfiltfilt(sos, np.nan_to_num(fp[inner]))
-            fp_f[-2] = np.nan
-        ff = fp_f - M * acc_f  # F_f = F_p - M yddot (SPEC 8)
-    else:
-        raise PneumpcInputError(
-            f"force_estimate must be 'triangular', 'lowpass' or 'spec', got {force_estimate!r}")
-
-    # derivatives and shifted pressures must not reach across a boundary between runs
-    for c in cuts:
-        lo, hi = max(c - 3, 0), min(c + 3, n)
-        ff[lo:hi] = np.nan
-        vel[lo:hi] = np.nan
-        fp[lo:hi] = np.nan
     valid = np.isfinite(ff) & np.isfinite(vel)
     valid &= (y > geo.y_min + stop_margin) & (y < geo.y_max - stop_margin)
-    rest = np.zeros(n, dtype=bool)
-    rest[1:-1] = (np.abs(y[2:] - y[1:-1]) < REST_ATOL_M) & (np.abs(y[1:-1] - y[:-2]) < REST_ATOL_M)
-    # moving samples next to a rest sample straddle stick/slip; leave them out
-    near_rest = np.convolve(rest.astype(float), np.ones(5), mode="same") > 0
-    # and so do samples next to a reversal (friction flips sign inside the kernel)
-    flip = np.zeros(n, dtype=bool)
-    sv = np.sign(np.nan_to_num(vel))
-    flip[1:] = sv[1:] * sv[:-1] < 0
-    near_rest |= np.convolve(flip.astype(float), np.ones(4), mode="same") > 0
     s_mask = valid & rest
     d_mask = valid & ~near_rest
     pos_mask = d_mask & (vel > 0) & (vel <= V_RANGE[1])
@@ -396,8 +475,8 @@ def fit_friction(
     # validation: integrate the motion from measured pressures over short windows
     nwin = int(round(VALIDATION_WINDOW_S / ts))
     starts = np.arange(2, n - nwin - 2, nwin)
-    starts = np.array([s_ for s_ in starts if not np.any((cuts >= s_ - 2) & (cuts <= s_ + nwin + 2))],
-                      dtype=np.int64)
+    starts = np.array([s_ for s_ in starts if not np.any((cuts >= s_ - 2) & (cuts <= s_ + nwin + 2))
+                       and np.all(np.isfinite(fp[s_:s_ + nwin - 1]))], dtype=np.int64)
     v0 = np.where(rest[starts], 0.0, np.nan_to_num(vel[starts]))
     sim = np.empty((starts.size, nwin))
     _integrate_windows(starts.astype(np.int64), nwin, y[starts].copy(), v0, np.nan_to_num(fp), ts, 20,

@@ -12,7 +12,9 @@ Procedure, from a PRBS test of the pump filling a tank of known volume:
 4. normalise ``n* = (n - n_min)/(n_max - n_min)``, ``P* = (P - P_min)/(P_max - P_min)``
    with ``n_min = 0`` and (unless given) the data's maximum speed and the
    filtered pressure's range; scale the flow as SPEC 2.6, ``m* = mdot * 100 / (P_max - P_min)``;
-5. average ``n*``, ``P*`` and ``m*`` in a 10 x 10 grid of bins;
+   nothing is clipped to the bounds (speeds below ``n_min`` count as ``n_min``, D-F1);
+5. average ``n*``, ``P*`` and ``m*`` in a 10 x 10 grid of bins spanning the
+   data (``[0, 1] x [0, 1]`` with the default bounds);
 6. least squares (:func:`scipy.linalg.lstsq`) of the 9-term polynomial of
    SPEC 2.6 with the constraint "zero at zero speed": the three terms
    without ``n`` (1, P, P^2) are fixed at exactly 0 and only the six
@@ -21,7 +23,9 @@ Procedure, from a PRBS test of the pump filling a tank of known volume:
    ``p* = (p - p_min)/(p_max - p_min)`` with ``p_min = 0 W`` (so the
    constraint means zero power at zero speed) and the data's maximum power;
 8. validation: 10-step-ahead tank pressure prediction from every 10th
-   sample, MEANAE and MAXAE against the filtered measured pressure.
+   sample, MEANAE and MAXAE against the filtered measured pressure, on a
+   separate validation record when one is given (``validation_data``),
+   otherwise on the training record (in-sample; the result says which).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from scipy.signal import butter, sosfiltfilt
 from scipy.stats import binned_statistic_2d
 
 from pneumpc.errors import PneumpcInputError
-from pneumpc.ident._data import as_frame, columns, sample_period
+from pneumpc.ident._data import as_frame, check_kappa, check_volume, columns, sample_period
 from pneumpc.models.pump import pump_mass_flow, pump_power
 from pneumpc.models.tank import tank_dpdt_plant
 from pneumpc.params import DEFAULT_PARAMS, Gas, PumpParams
@@ -78,7 +82,14 @@ class PumpFit:
         Flow and power polynomials with their normalisation bounds (the
         ARX is the one passed in, not identified here).
     meanae_kPa, maxae_kPa : float
-        Mean and maximum absolute 10-step-ahead pressure prediction error [kPa].
+        Mean and maximum absolute 10-step-ahead pressure prediction error [kPa],
+        on the validation record, or in-sample on the training record when
+        none was given (``prediction_in_sample``).
+    prediction_in_sample : bool
+        True when MEANAE/MAXAE come from the record the surfaces were fitted on.
+    n_outside_bounds : int
+        Samples whose normalised speed or pressure lies outside [0, 1]
+        (fitted all the same; given bounds narrower than the data).
     flow_rmse_kg_s, power_rmse_W : float
         RMS misfit of the surfaces at the bin averages [kg/s], [W].
     bins_flow, bins_power : DataFrame
@@ -93,6 +104,8 @@ class PumpFit:
     bins_flow: Any = field(repr=False)
     bins_power: Any = field(repr=False)
     n_dropped_negative: int = 0
+    n_outside_bounds: int = 0
+    prediction_in_sample: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (SPEC 2.6 term order; bounds as [min, max])."""
@@ -105,9 +118,12 @@ class PumpFit:
             "power_bounds_W": [p.p_min, p.p_max],
             "meanae_kPa": self.meanae_kPa,
             "maxae_kPa": self.maxae_kPa,
+            "prediction_record": ("training record (in-sample)" if self.prediction_in_sample
+                                  else "validation record"),
             "flow_rmse_kg_s": self.flow_rmse_kg_s,
             "power_rmse_W": self.power_rmse_W,
             "negative_flow_samples_dropped": self.n_dropped_negative,
+            "samples_outside_bounds": self.n_outside_bounds,
             "term_order": ["1", "n", "n^2", "P", "P^2", "nP", "n^2P", "nP^2", "n^2P^2"],
         }
 
@@ -147,19 +163,63 @@ class PumpFit:
             a.set_ylabel("pressure [kPa abs]")
             a.set_zlabel(label)
             a.legend(fontsize=8)
-        fig.suptitle(f"pump surfaces; 10-step pressure prediction MEANAE {self.meanae_kPa:.3f} kPa, "
-                     f"MAXAE {self.maxae_kPa:.3f} kPa")
+        fig.suptitle(f"pump surfaces; 10-step pressure prediction "
+                     f"({'in-sample' if self.prediction_in_sample else 'validation record'}) "
+                     f"MEANAE {self.meanae_kPa:.3f} kPa, MAXAE {self.maxae_kPa:.3f} kPa")
         return fig
 
 
-def _bin(n_s: np.ndarray, P_s: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
-    edges = np.linspace(0.0, 1.0, N_BINS + 1)
+def _bin(n_s: np.ndarray, P_s: np.ndarray, v: np.ndarray, n_edges: np.ndarray,
+         P_edges: np.ndarray) -> dict[str, np.ndarray]:
     out = {}
+    bins = [n_edges, P_edges]
     for name, z in (("n_star", n_s), ("P_star", P_s), ("value", v)):
-        out[name] = binned_statistic_2d(n_s, P_s, z, "mean", bins=[edges, edges]).statistic.ravel()
-    out["count"] = binned_statistic_2d(n_s, P_s, v, "count", bins=[edges, edges]).statistic.ravel()
+        out[name] = binned_statistic_2d(n_s, P_s, z, "mean", bins=bins).statistic.ravel()
+    out["count"] = binned_statistic_2d(n_s, P_s, v, "count", bins=bins).statistic.ravel()
     keep = out["count"] > 0
     return {k: v[keep] for k, v in out.items()}
+
+
+def _filtered(p: np.ndarray, ts: float, procedure: str) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of the tank pressure, order 10 at 5 Hz (SPEC 8) [Pa]."""
+    fs = 1.0 / ts
+    if fs <= 2.5 * FILTER_HZ:
+        raise PneumpcInputError(
+            f"{procedure} data: the sample rate {fs:g} Hz is too low for the {FILTER_HZ:g} Hz filter; "
+            "sample at >= 20 Hz (100 Hz nominal)")
+    sos = butter(FILTER_ORDER, FILTER_HZ, fs=fs, output="sos")
+    padlen = 3 * (2 * sos.shape[0] + 1)
+    if p.size <= max(padlen, 20 * N_BINS):
+        raise PneumpcInputError(
+            f"too few samples for the {procedure}: {p.size}, need more than {max(padlen, 20 * N_BINS)} "
+            f"(SPEC 6.4 records ~80 s at 100 Hz)")
+    if np.any(p <= 0):
+        raise PneumpcInputError(
+            f"{procedure} data: p_tank_Pa must be absolute and > 0 Pa (gauge pressure or kPa given?)")
+    return sosfiltfilt(sos, p)
+
+
+def _read_record(data: Any, procedure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time [s], speed [RPM] and filtered tank pressure [Pa] of a pump test record."""
+    cols = columns(as_frame(data), PUMP_COLUMNS, procedure)
+    t = cols["time_s"]
+    ts = sample_period(t, procedure)
+    return t, cols["speed_rpm"], _filtered(cols["p_tank_Pa"], ts, procedure)
+
+
+def _ten_step_errors(speed: np.ndarray, p_f: np.ndarray, ts: float, params: PumpParams, kap: float,
+                     g: Gas, volume: float) -> np.ndarray:
+    """|error| of the 10-step-ahead tank pressure prediction from every 10th sample [Pa] (SPEC 8)."""
+    starts = np.arange(0, speed.size - PRED_STEPS, PRED_STEPS)
+    sub = 10
+    h = ts / sub
+    pk = p_f[starts].copy()
+    for j in range(PRED_STEPS):
+        for s in range(sub):
+            frac = (s + 0.5) / sub
+            nk = speed[starts + j] + frac * (speed[starts + j + 1] - speed[starts + j])
+            pk = pk + h * tank_dpdt_plant(pump_mass_flow(nk, pk, params), kap, g.R, g.T, volume, 0.0)
+    return np.abs(pk - p_f[starts + PRED_STEPS])
 
 
 def fit_pump(
@@ -173,6 +233,7 @@ def fit_pump(
     n_max: float | None = None,
     pressure_bounds: tuple[float, float] | None = None,
     power_max: float | None = None,
+    validation_data: Any = None,
 ) -> PumpFit:
     """Identify the pump flow and power surfaces from a PRBS tank-filling test (SPEC 8).
 
@@ -188,7 +249,8 @@ def fit_pump(
     gas : Gas, optional
         Gas constants (R, T, n_tank); SPEC 2.1 defaults.
     kappa : float, optional
-        Index of the fixed-volume relation; ``gas.n_tank`` by default.
+        Index of the fixed-volume relation, in [1, ``gas.K``] (1 isothermal,
+        1.4 adiabatic for air) [-]; ``gas.n_tank`` by default.
     base : PumpParams, optional
         Parameters carried into the result unchanged (ARX, setpoint, stall).
     n_max, pressure_bounds, power_max : optional
@@ -196,6 +258,13 @@ def fit_pump(
         upper bound [RPM], (P_min, P_max) [Pa], power upper bound [W]
         (e.g. to share pump A's bounds with pump B, decision D-F12).
         ``n_min`` and ``p_min`` are always 0 (the zero-speed constraint).
+        Samples outside the bounds are fitted where they are (not clipped;
+        the model extrapolates the polynomial, D-F9), so the fitted surface
+        in physical units does not depend on the bounds chosen (D-I2).
+    validation_data : path, DataFrame or mapping, optional
+        A second pump test record (same columns) on which the 10-step-ahead
+        prediction errors are computed. Without it they are computed on
+        the training record itself (in-sample; ``prediction_in_sample``).
 
     Returns
     -------
@@ -206,24 +275,11 @@ def fit_pump(
     t = cols["time_s"]
     ts = sample_period(t, "pump")
     g = gas if gas is not None else DEFAULT_PARAMS.gas
-    kap = g.n_tank if kappa is None else float(kappa)
-    if not tank_volume > 0:
-        raise PneumpcInputError(f"the tank volume must be > 0 m^3, got {tank_volume!r}")
+    kap = g.n_tank if kappa is None else check_kappa(kappa, g.K)
+    tank_volume = check_volume(tank_volume, "tank")
     bp = base if base is not None else DEFAULT_PARAMS.pumps.by_name(pump)
     speed, p, power = cols["speed_rpm"], cols["p_tank_Pa"], cols["power_W"]
-    fs = 1.0 / ts
-    if fs <= 2.5 * FILTER_HZ:
-        raise PneumpcInputError(
-            f"the sample rate {fs:g} Hz is too low for the {FILTER_HZ:g} Hz filter; sample at >= 20 Hz (100 Hz nominal)")
-    sos = butter(FILTER_ORDER, FILTER_HZ, fs=fs, output="sos")
-    padlen = 3 * (2 * sos.shape[0] + 1)
-    if t.size <= max(padlen, 20 * N_BINS):
-        raise PneumpcInputError(
-            f"too few samples for the pump fit: {t.size}, need more than {max(padlen, 20 * N_BINS)} "
-            f"(SPEC 6.4 records ~80 s at 100 Hz)")
-    if np.any(p <= 0):
-        raise PneumpcInputError("p_tank_Pa must be absolute and > 0 Pa (gauge pressure or kPa given?)")
-    p_f = sosfiltfilt(sos, p)
+    p_f = _filtered(p, ts, "pump fit")
     mdot = np.gradient(p_f, ts) * tank_volume / (kap * g.R * g.T)  # fixed-volume relation (SPEC 8)
     keep = mdot >= 0.0  # negative flows are leaks / noise (SPEC 8)
     n_neg = int((~keep).sum())
@@ -240,9 +296,10 @@ def fit_pump(
         raise PneumpcInputError("speed_rpm never rises above 0 RPM; the pump must run during the test")
     if not n_max > 0:
         raise PneumpcInputError(f"n_max must be > 0 RPM, got {n_max!r}")
-    if P_max - P_min < 20e3:
+    span = float(np.ptp(p_f))  # the data's span, whatever the bounds (the fit does not depend on them)
+    if span < 20e3:
         raise PneumpcInputError(
-            f"the tank pressure spans only {(P_max - P_min) / 1e3:.1f} kPa; the surfaces need a "
+            f"the tank pressure spans only {span / 1e3:.1f} kPa; the surfaces need a "
             "test that fills the tank over the working range (e.g. 100 to 450 kPa)")
     w_min = 0.0
     w_max = float(np.max(power)) if power_max is None else float(power_max)
@@ -250,12 +307,20 @@ def fit_pump(
         raise PneumpcInputError("power_W is never positive; record current x voltage of the motor")
     if not w_max > 0:
         raise PneumpcInputError(f"power_max must be > 0 W, got {power_max!r}")
-    n_s = np.clip((speed - n_min) / (n_max - n_min), 0.0, 1.0)
-    P_s = np.clip((p_f - P_min) / (P_max - P_min), 0.0, 1.0)
+    # No clipping to [0, 1]: the model extrapolates the polynomial outside the bounds
+    # (D-F9), so the fit sees every sample where it is (D-I2). Only speeds below n_min
+    # count as n_min, as the model treats them (zero flow, p_min; D-F1).
+    n_s = (np.maximum(speed, n_min) - n_min) / (n_max - n_min)
+    P_s = (p_f - P_min) / (P_max - P_min)
     m_s = mdot * 100.0 / (P_max - P_min)  # SPEC 2.6 scaling of the flow polynomial
+    # the 10 x 10 bins span the data (0 to the top speed, the filtered pressure's range),
+    # whatever the bounds: with bounds equal to the data's range that is [0, 1] x [0, 1]
+    n_edges = np.linspace(0.0, float(np.max(n_s)), N_BINS + 1)
+    P_edges = np.linspace(float(np.min(P_s)), float(np.max(P_s)), N_BINS + 1)
+    n_out = int(np.count_nonzero((n_s > 1.0) | (P_s < 0.0) | (P_s > 1.0)))
 
-    bf = _bin(n_s[keep], P_s[keep], m_s[keep])
-    bw = _bin(n_s, P_s, (power - w_min) / (w_max - w_min))
+    bf = _bin(n_s[keep], P_s[keep], m_s[keep], n_edges, P_edges)
+    bw = _bin(n_s, P_s, (power - w_min) / (w_max - w_min), n_edges, P_edges)
     if bf["value"].size < MIN_BINS:
         raise PneumpcInputError(
             f"the data populate only {bf['value'].size} of the {N_BINS}x{N_BINS} speed/pressure bins; "
@@ -271,20 +336,18 @@ def fit_pump(
     resid_f = (poly9_terms(bf["n_star"], bf["P_star"]) @ flow_c - bf["value"]) * (P_max - P_min) / 100.0
     resid_w = (poly9_terms(bw["n_star"], bw["P_star"]) @ power_c - bw["value"]) * (w_max - w_min)
 
-    # 10-step-ahead pressure prediction (SPEC 8) from every 10th sample
-    starts = np.arange(0, t.size - PRED_STEPS, PRED_STEPS)
-    sub = 10
-    h = ts / sub
-    pk = p_f[starts].copy()
-    for j in range(PRED_STEPS):
-        for s in range(sub):
-            frac = (s + 0.5) / sub
-            nk = speed[starts + j] + frac * (speed[starts + j + 1] - speed[starts + j])
-            pk = pk + h * tank_dpdt_plant(pump_mass_flow(nk, pk, params), kap, g.R, g.T, tank_volume, 0.0)
-    err = np.abs(pk - p_f[starts + PRED_STEPS])
+    # 10-step-ahead pressure prediction (SPEC 8) from every 10th sample: on the
+    # validation record if one is given, else on the training record (in-sample)
+    if validation_data is None:
+        err = _ten_step_errors(speed, p_f, ts, params, kap, g, tank_volume)
+    else:
+        vt, v_speed, v_pf = _read_record(validation_data, "pump validation")
+        err = _ten_step_errors(v_speed, v_pf, sample_period(vt, "pump validation"), params, kap, g,
+                               tank_volume)
     return PumpFit(
         params=params, meanae_kPa=float(err.mean() / 1e3), maxae_kPa=float(err.max() / 1e3),
         flow_rmse_kg_s=float(np.sqrt(np.mean(resid_f ** 2))),
         power_rmse_W=float(np.sqrt(np.mean(resid_w ** 2))),
-        bins_flow=bf, bins_power=bw, n_dropped_negative=n_neg,
+        bins_flow=bf, bins_power=bw, n_dropped_negative=n_neg, n_outside_bounds=n_out,
+        prediction_in_sample=validation_data is None,
     )

@@ -31,7 +31,7 @@ from scipy.optimize import minimize
 from scipy.signal import butter, sosfiltfilt
 
 from pneumpc.errors import PneumpcInputError
-from pneumpc.ident._data import as_frame, columns, sample_period
+from pneumpc.ident._data import as_frame, check_kappa, check_volume, columns, sample_period
 from pneumpc.models.valve import iso6358_flow
 from pneumpc.params import DEFAULT_PARAMS, Gas, ValveParams
 
@@ -56,6 +56,9 @@ R_INFORMATIVE = 0.995
 MIN_UNCHOKED_GAIN = 0.05
 #: integration sub-steps per sample in the pressure prediction
 N_SUB = 4
+#: the valves each role of the test rig can be (SPEC 1: CV1, CV2 charge; EV1, EV2 exhaust)
+CHARGE_VALVES = ("CV1", "CV2")
+EXHAUST_VALVES = ("EV1", "EV2")
 
 
 @njit(cache=True)
@@ -283,7 +286,8 @@ def fit_valve(
     gas : Gas, optional
         Constants (K, R, T, rho0, T0, T1, P_atm); SPEC 2.1 defaults.
     kappa : float, optional
-        Index of the fixed-volume relation; ``gas.K`` (adiabatic) by default.
+        Index of the fixed-volume relation, in [1, ``gas.K``] [-]; ``gas.K``
+        (adiabatic) by default.
     power_W : float
         Coil power carried into the result [W] (not identified).
 
@@ -296,11 +300,11 @@ def fit_valve(
     if role not in ("charge", "exhaust"):
         raise PneumpcInputError(f"role must be 'charge' or 'exhaust', got {role!r}")
     g = gas if gas is not None else DEFAULT_PARAMS.gas
-    kap = g.K if kappa is None else float(kappa)
-    if not volume > 0:
-        raise PneumpcInputError(f"the receiver volume must be > 0 m^3, got {volume!r}")
+    kap = g.K if kappa is None else check_kappa(kappa, g.K)
+    volume = check_volume(volume, "receiver")
+    t = np.asarray(t, dtype=float)
     n = t.size
-    ts = float(t[1] - t[0])
+    ts = sample_period(t, "valve")  # the checked (median) period, not t[1] - t[0]
     flag = np.asarray(open_flag) > 0.5
     tr0, tr1 = _phases(flag, train_cycles, n, role)
     if val_cycles:
@@ -456,20 +460,34 @@ def fit_valve_pair(
         Columns ``time_s`` [s], ``p_supply_Pa``, ``p_receiver_Pa`` [Pa abs],
         ``charge``, ``exhaust`` [0/1]; uniform sampling.
     volume : float
-        Receiver volume [m^3]; 574 mL by default (SPEC 6.4).
+        Receiver volume, finite and > 0 [m^3]; 574 mL by default (SPEC 6.4).
     train_cycles, val_cycles : sequence of int
         1-based cycle numbers (cycle i = the i-th charge and i-th exhaust phase).
     charge_name, exhaust_name : str
-        Which of CV1/CV2 and EV1/EV2 the results are for (TOML section names).
+        Which of CV1/CV2 and EV1/EV2 the results are for (TOML section
+        names, case-insensitive); anything else is refused.
     gas : Gas, optional
         Gas constants; SPEC 2.1 defaults.
     kappa : float, optional
-        Index of the fixed-volume relation (K by default, SPEC 8).
+        Index of the fixed-volume relation, in [1, ``gas.K``] (1 isothermal,
+        1.4 adiabatic for air) [-]; K by default (SPEC 8).
 
     Returns
     -------
     ValvePairFit
     """
+    g = gas if gas is not None else DEFAULT_PARAMS.gas
+    if kappa is not None:
+        check_kappa(kappa, g.K)
+    check_volume(volume, "receiver")
+    names = {}
+    for role, name, allowed in (("charge", charge_name, CHARGE_VALVES),
+                                ("exhaust", exhaust_name, EXHAUST_VALVES)):
+        if not isinstance(name, str) or name.upper() not in allowed:
+            raise PneumpcInputError(
+                f"{role}_name must name a{'' if role == 'charge' else 'n'} {role} valve, one of "
+                f"{', '.join(allowed)}; got {name!r}")
+        names[role] = name.upper()
     frame = as_frame(data)
     cols = columns(frame, VALVE_COLUMNS, "valve")
     t = cols["time_s"]
@@ -485,7 +503,6 @@ def fit_valve_pair(
     if np.any(cols["p_supply_Pa"] <= 0) or np.any(cols["p_receiver_Pa"] <= 0):
         raise PneumpcInputError("pressures must be absolute and > 0 Pa (did you pass gauge pressure or kPa?)")
     vs = DEFAULT_PARAMS.valves
-    names = {"charge": charge_name.upper(), "exhaust": exhaust_name.upper()}
     fits = {}
     preds = {}
     for role in ("charge", "exhaust"):
@@ -511,7 +528,10 @@ def predict_receiver(
 ) -> np.ndarray:
     """Receiver pressure predicted over every open phase of ``open_flag`` [Pa] (NaN elsewhere)."""
     g = gas if gas is not None else DEFAULT_PARAMS.gas
-    kap = g.K if kappa is None else float(kappa)
+    kap = g.K if kappa is None else check_kappa(kappa, g.K)
+    volume = check_volume(volume, "receiver")
+    t = np.asarray(t, dtype=float)
+    ts = sample_period(t, "valve")
     n = t.size
     runs = _runs(np.asarray(open_flag) > 0.5)
     starts = np.array([a for a, _ in runs], dtype=np.int64)
@@ -520,5 +540,5 @@ def predict_receiver(
     _predict(starts, stops, np.ascontiguousarray(p_supply, dtype=float),
              np.ascontiguousarray(p_receiver, dtype=float), role == "charge",
              valve.c_choked, valve.c_unchoked, valve.b, kap * g.R * g.T / volume,
-             g.rho0, g.T0, g.T1, g.P_atm, float(t[1] - t[0]), N_SUB, out)
+             g.rho0, g.T0, g.T1, g.P_atm, ts, N_SUB, out)
     return out
