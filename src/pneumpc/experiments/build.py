@@ -1,0 +1,57 @@
+"""Assemble an experiment's closed loop: plant, controller, VC supervisor, setpoint.
+
+The one place that knows which classes an :class:`ExperimentConfig` maps to:
+
+* plant: :func:`pneumpc.plant.make_plant` (``DPCPlant`` / ``VCPlant``) with
+  ``cfg.params`` and ``cfg.plant``; measurement noise seeded with ``cfg.seed``;
+* controller: :class:`pneumpc.control.DVMPC3P` (DPC) or
+  :class:`pneumpc.control.DVMPC3V` (VC) with ``cfg.controller`` and the same
+  ``cfg.params`` (the prediction model and the plant share parameters, never
+  state);
+* VC: :class:`pneumpc.control.TankSupervisor` with ``cfg.params.tank``
+  (pre-charge, then the 150/200 kPa hysteresis during tracking);
+* setpoint: :func:`pneumpc.experiments.trajectory.standard_setpoint` with
+  ``cfg.n_patterns``.
+
+The record has ``cfg.n_steps = duration / Ts + 1`` samples, so it includes
+the sample at the end of the last working cycle (t = 7.5 s for the short
+tests) and the energy there.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+from pneumpc.experiments.config import ExperimentConfig
+from pneumpc.experiments.trajectory import standard_setpoint
+
+__all__ = ["build_closed_loop", "make_parts"]
+
+
+def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], Any]]:
+    """``(plant, controller, supervisor or None, setpoint)`` for ``cfg``."""
+    from pneumpc.control import DVMPC3P, DVMPC3V, TankSupervisor
+    from pneumpc.plant import make_plant
+
+    plant = make_plant(cfg.circuit, cfg.params, cfg.plant)
+    # the closed loop resets the plant without arguments; seed the noise through it
+    plant.reset = functools.partial(type(plant).reset, plant, seed=cfg.seed)  # type: ignore[method-assign]
+    ctrl_cls = DVMPC3P if cfg.circuit == "DPC" else DVMPC3V
+    controller = ctrl_cls(cfg.controller, cfg.params)
+    supervisor = TankSupervisor(cfg.params.tank) if cfg.circuit == "VC" else None
+    n = cfg.n_patterns
+
+    def setpoint(t: Any) -> Any:
+        return standard_setpoint(t, n)
+
+    return plant, controller, supervisor, setpoint
+
+
+def build_closed_loop(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None) -> Any:
+    """Run ``cfg``'s closed loop and return the ``ClosedLoopResult``."""
+    from pneumpc.closedloop import simulate_closed_loop
+
+    plant, controller, supervisor, setpoint = make_parts(cfg)
+    return simulate_closed_loop(plant, controller, setpoint, n_steps=cfg.n_steps,
+                                supervisor=supervisor, on_sample=on_sample)

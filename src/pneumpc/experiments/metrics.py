@@ -1,0 +1,616 @@
+"""Performance metrics of a closed-loop test (SPEC 7).
+
+Every metric is a plain function of the recorded signals (numpy arrays in
+SI units); :func:`compute_metrics` applies them all to one run's time
+series and returns the ``metrics.json`` dictionary of SPEC 10.3. Positions
+are converted to mm, pressures to kPa only in that dictionary (the key says
+the unit).
+
+The numeric rules behind the words of SPEC 7 ("settled", "settled late",
+"drift", "never reached steady state") are the fields of
+:class:`MetricRules`; ``docs/experiments.md`` explains each one. They can be
+changed per run with ``--set metrics.KEY=VALUE``.
+
+Rules in one place (defaults in brackets):
+
+* **settled at sample k**: over the ``settle_samples`` [N = 10 samples =
+  0.1 s] samples ``k .. k+N-1`` the measured position stays within
+  ``settle_tol_m`` [1 encoder count, 3.175 um] of ``y[k]`` -- or, while
+  every commanded mode of those samples is M1 (all valves closed), creeps
+  slower than ``creep_speed_max_m_s`` [0.5 mm/s] (leakage creep is steady
+  state with drift, not motion; it is flagged ``**`` below). The settling
+  instant of a move is the first such k after the move has been *reached*.
+* **reached**: the measured position came within ``(1 - reach_fraction)``
+  [10 %] of the move's distance of its target (3 mm for the 30 mm step,
+  7 mm for a 70 mm cycloid), between the start of the
+  move and the end of the SSE window. A move that is never reached is a
+  stall: SSE ``#`` (null).
+* **SSE window** of a dwell: 0.3 s ending 0.1 s before the dwell ends.
+  Settled at or before the window start: plain (flag ``""``). Settled inside
+  the window, no later than ``late_window_s`` [0.1 s] before its end: flag
+  ``*``, window narrowed to its last ``late_window_s``. Later, or never:
+  flag ``#``, SSE null.
+* **drift** ``**``: inside the (possibly narrowed) window every commanded
+  mode is M1 (all valves closed; in DPC both pumps off too) and the
+  position range (max - min) is at least ``drift_min_m`` [2 encoder counts,
+  6.35 um]. ``*`` and ``**`` together give ``+``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+from pneumpc.experiments.trajectory import Move, cycle_end_times, moves
+
+__all__ = [
+    "MetricRules",
+    "SSEResult",
+    "rmse_mm",
+    "mae_mm",
+    "settle_index",
+    "reach_index",
+    "sse_analysis",
+    "overshoots_mm",
+    "start_time_s",
+    "settling_time_s",
+    "mode_switches",
+    "replenishments",
+    "energy_by_cycle_J",
+    "energy_saving",
+    "solve_time_stats",
+    "population_std",
+    "compute_metrics",
+    "METRICS_KEYS",
+    "VC_KEYS",
+    "LONG_KEYS",
+]
+
+_EPS_T = 1e-9  # time comparison tolerance [s]
+
+#: keys of metrics.json every run has (SPEC 10.3)
+METRICS_KEYS: tuple[str, ...] = (
+    "experiment", "circuit", "rmse_mm", "mae_mm", "sse_mm", "sse_flags", "msse_mm",
+    "os_mm", "mos_mm", "start_time_s", "settling_time_s", "energy_J", "mode_switches",
+    "solve_time_ms",
+)
+#: keys VC runs have in addition (SPEC 10.3)
+VC_KEYS: tuple[str, ...] = ("tank_pressure_drop_kPa", "init_time_s", "init_energy_J", "replenishments")
+#: keys long tests have in addition (SPEC 10.3; pneumpc writes them for every run)
+LONG_KEYS: tuple[str, ...] = ("sdsse_mm", "energy_by_cycle_J")
+
+
+@dataclass(frozen=True)
+class MetricRules:
+    """Numeric thresholds that turn the words of SPEC 7 into rules.
+
+    Attributes
+    ----------
+    settle_samples : int
+        N: the position "stops changing" when it stays within
+        ``settle_tol_m`` of its value for N consecutive samples [samples].
+    settle_tol_m : float
+        Allowed deviation while "unchanged" [m]; one encoder count, so a
+        reading flickering between two adjacent counts still counts as still.
+    reach_fraction : float
+        A move is reached once the position is within
+        ``(1 - reach_fraction) * |move distance|`` of the target [-].
+    late_window_s : float
+        Length of the narrowed SSE window for the ``*`` flag [s].
+    drift_min_m : float
+        Position range within an all-closed window that counts as leakage
+        drift ``**`` [m].
+    creep_speed_max_m_s : float
+        With all valves closed, slower motion than this still counts as
+        settled (leakage creep) [m/s]; moves run at ~0.1 m/s.
+    """
+
+    settle_samples: int = 10
+    settle_tol_m: float = 3.175e-6
+    reach_fraction: float = 0.9
+    late_window_s: float = 0.1
+    drift_min_m: float = 6.35e-6
+    creep_speed_max_m_s: float = 0.5e-3
+
+    def __post_init__(self) -> None:
+        n = self.settle_samples
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise PneumpcConfigError(
+                f"metrics.settle_samples = {n!r} is not allowed: it must be an integer >= 2"
+            )
+        for name, lo, hi in (
+            ("settle_tol_m", 0.0, 1e-2),
+            ("reach_fraction", 0.0, 1.0),
+            ("late_window_s", 0.0, 0.3),
+            ("drift_min_m", 0.0, 1e-2),
+            ("creep_speed_max_m_s", 0.0, 1.0),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo < v <= hi):
+                raise PneumpcConfigError(
+                    f"metrics.{name} = {v!r} is not allowed: it must be a number in ({lo}, {hi}]"
+                )
+
+
+@dataclass(frozen=True)
+class SSEResult:
+    """Steady-state error of one dwell (SPEC 7).
+
+    Attributes
+    ----------
+    value_mm : float or None
+        Mean of ``yd - y`` over the evaluation window [mm]; None for ``#``.
+    flag : str
+        ``""``, ``"*"``, ``"**"``, ``"+"`` or ``"#"``.
+    window_s : tuple of float
+        Evaluation window actually used [s] (narrowed for ``*`` and ``+``).
+    settled_s : float or None
+        Settling instant of the move [s]; None if it never settled.
+    note : str
+        Why the flag was given, in words ("stalled", "never settled", ...).
+    """
+
+    value_mm: float | None
+    flag: str
+    window_s: tuple[float, float]
+    settled_s: float | None
+    note: str
+
+
+# --------------------------------------------------------------------------
+# elementary metrics
+# --------------------------------------------------------------------------
+
+
+def rmse_mm(y: np.ndarray, yd: np.ndarray) -> float:
+    """Root-mean-square of ``y - yd`` over the whole test [mm] (SPEC 7).
+
+    Parameters
+    ----------
+    y, yd : array
+        Measured and desired position [m].
+    """
+    e = np.asarray(y, float) - np.asarray(yd, float)
+    return float(np.sqrt(np.mean(e**2)) * 1e3)
+
+
+def mae_mm(y: np.ndarray, yd: np.ndarray) -> float:
+    """Mean absolute value of ``y - yd`` over the whole test [mm] (SPEC 7)."""
+    e = np.asarray(y, float) - np.asarray(yd, float)
+    return float(np.mean(np.abs(e)) * 1e3)
+
+
+def population_std(values: Sequence[float | None]) -> float | None:
+    """Population standard deviation (ddof = 0) of the non-null values; None if none."""
+    v = np.array([x for x in values if x is not None], dtype=float)
+    return float(np.std(v)) if v.size else None
+
+
+def settle_index(y: np.ndarray, start: int, last: int, rules: MetricRules,
+                 mode: np.ndarray | None = None, Ts: float = 0.01) -> int | None:
+    """First sample k in ``[start, last - N + 1]`` at which the position stops changing.
+
+    "Stops changing": ``|y[i] - y[k]| <= rules.settle_tol_m`` for
+    ``i = k .. k + N - 1`` with ``N = rules.settle_samples``, all within
+    ``[start, last]`` (inclusive indices). When ``mode`` is given, a window
+    in which every mode is M1 also counts if
+    ``|y[i] - y[k]| <= rules.creep_speed_max_m_s * N * Ts`` (leakage creep).
+
+    Returns
+    -------
+    int or None
+        The index k, or None if the position never stays still that long.
+    """
+    n = rules.settle_samples
+    start = max(int(start), 0)
+    last = min(int(last), len(y) - 1)
+    if last - start + 1 < n:
+        return None
+    seg = np.asarray(y[start : last + 1], dtype=float)
+    win = sliding_window_view(seg, n)
+    dev = np.max(np.abs(win - win[:, :1]), axis=1)
+    ok = dev <= rules.settle_tol_m * (1.0 + 1e-9) + 1e-12
+    if mode is not None:
+        closed = np.all(sliding_window_view(np.asarray(mode[start : last + 1]) == 1, n), axis=1)
+        ok |= closed & (dev <= rules.creep_speed_max_m_s * n * Ts)
+    idx = np.flatnonzero(ok)
+    return int(start + idx[0]) if idx.size else None
+
+
+def reach_index(y: np.ndarray, start: int, last: int, move: Move, rules: MetricRules) -> int | None:
+    """First sample in ``[start, last]`` where the move counts as reached (see module doc)."""
+    seg = np.asarray(y[start : last + 1], dtype=float)
+    if seg.size == 0:
+        return None
+    band = (1.0 - rules.reach_fraction) * abs(move.to_m - move.from_m)
+    ok = np.flatnonzero(np.abs(seg - move.to_m) <= band)
+    return int(start + ok[0]) if ok.size else None
+
+
+def _idx_at_or_after(t: np.ndarray, time: float) -> int:
+    return int(np.searchsorted(t, time - _EPS_T, side="left"))
+
+
+def _idx_at_or_before(t: np.ndarray, time: float) -> int:
+    return int(np.searchsorted(t, time + _EPS_T, side="right")) - 1
+
+
+def sse_analysis(
+    t: np.ndarray,
+    y: np.ndarray,
+    yd: np.ndarray,
+    mode: np.ndarray,
+    move_list: Sequence[Move],
+    rules: MetricRules = MetricRules(),
+) -> list[SSEResult]:
+    """SSE_j of every dwell whose window lies inside the record, with flags (SPEC 7).
+
+    Parameters
+    ----------
+    t : array
+        Sample times [s], increasing.
+    y, yd : array
+        Measured and desired position [m].
+    mode : array of int
+        Commanded mode 1..5 at each sample.
+    move_list : sequence of Move
+        The moves of the setpoint (:func:`pneumpc.experiments.trajectory.moves`).
+    rules : MetricRules
+        Thresholds.
+
+    Returns
+    -------
+    list of SSEResult
+        One per move whose SSE window ends within the record.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    yd = np.asarray(yd, float)
+    mode = np.asarray(mode)
+    Ts = float(np.median(np.diff(t))) if t.size > 1 else 0.01
+    out: list[SSEResult] = []
+    for mv in move_list:
+        ws, we = mv.sse_window
+        if we > t[-1] + _EPS_T:
+            break
+        i0 = _idx_at_or_after(t, mv.start_s)
+        iw0 = _idx_at_or_after(t, ws)
+        iw1 = _idx_at_or_before(t, we)
+        r = reach_index(y, i0, iw1, mv, rules)
+        if r is None:
+            out.append(SSEResult(None, "#", (ws, we), None, "stalled: the move was never reached"))
+            continue
+        s = settle_index(y, r, iw1, rules, mode, Ts)
+        if s is None:
+            out.append(SSEResult(None, "#", (ws, we), None, "never settled before the window ended"))
+            continue
+        ts = float(t[s])
+        late = ts > ws + _EPS_T
+        if late and ts > we - rules.late_window_s + _EPS_T:
+            out.append(SSEResult(None, "#", (ws, we), ts, "settled too late for the narrowed window"))
+            continue
+        if late:
+            ws_eval = we - rules.late_window_s
+            iw0 = _idx_at_or_after(t, ws_eval)
+        else:
+            ws_eval = ws
+        sl = slice(iw0, iw1 + 1)
+        value = float(np.mean(yd[sl] - y[sl]) * 1e3)
+        all_closed = bool(np.all(mode[sl] == 1))
+        drift = all_closed and float(np.ptp(y[sl])) >= rules.drift_min_m * (1.0 - 1e-9)
+        if late and drift:
+            flag, note = "+", "settled late and drifted with all valves closed"
+        elif late:
+            flag, note = "*", "settled late: window narrowed"
+        elif drift:
+            flag, note = "**", "leakage drift with all valves closed"
+        else:
+            flag, note = "", ""
+        out.append(SSEResult(value, flag, (ws_eval, we), ts, note))
+    return out
+
+
+def overshoots_mm(
+    t: np.ndarray, y: np.ndarray, move_list: Sequence[Move], sse: Sequence[SSEResult]
+) -> list[float]:
+    """OS_j: peak excursion beyond the settled position, in the direction of travel [mm].
+
+    For move j the peak is taken from its start to the end of its dwell;
+    the settled position is the mean measured position over the SSE
+    evaluation window, or, when the dwell has no SSE (``#``), the last
+    position of the dwell. OS_j >= 0.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    out: list[float] = []
+    for mv, s in zip(move_list, sse):
+        i0 = _idx_at_or_after(t, mv.start_s)
+        i1 = _idx_at_or_before(t, mv.dwell_end_s)
+        if s.value_mm is not None:
+            w0 = _idx_at_or_after(t, s.window_s[0])
+            w1 = _idx_at_or_before(t, s.window_s[1])
+            y_ss = float(np.mean(y[w0 : w1 + 1]))
+        else:
+            y_ss = float(y[i1])
+        peak = float(np.max(mv.direction * (y[i0 : i1 + 1] - y_ss)))
+        out.append(peak * 1e3 if peak > 1e-12 else 0.0)  # no -0.0 or round-off "overshoot"
+    return out
+
+
+def start_time_s(t: np.ndarray, mode: np.ndarray, until_s: float) -> float | None:
+    """First time the commanded mode leaves M1 before ``until_s`` [s] (SPEC 7); None if never."""
+    t = np.asarray(t, float)
+    idx = np.flatnonzero((np.asarray(mode) != 1) & (t < until_s - _EPS_T))
+    return float(t[idx[0]]) if idx.size else None
+
+
+def settling_time_s(
+    t: np.ndarray, y: np.ndarray, mode: np.ndarray, move: Move, rules: MetricRules = MetricRules()
+) -> float | None:
+    """From the start time until the position first stops changing after the first step [s].
+
+    The position must first reach the step (see :class:`MetricRules`), then
+    stay unchanged for ``settle_samples`` samples, all before the first
+    dwell ends. None if the controller never started or the step never
+    settled.
+    """
+    t = np.asarray(t, float)
+    start = start_time_s(t, mode, move.dwell_end_s)
+    if start is None:
+        return None
+    i0 = _idx_at_or_after(t, start)
+    i1 = _idx_at_or_before(t, move.dwell_end_s)
+    r = reach_index(np.asarray(y, float), i0, i1, move, rules)
+    if r is None:
+        return None
+    Ts = float(np.median(np.diff(t))) if t.size > 1 else 0.01
+    s = settle_index(np.asarray(y, float), r, i1, rules, np.asarray(mode), Ts)
+    return None if s is None else float(t[s] - start)
+
+
+def mode_switches(mode: np.ndarray) -> int:
+    """Number of samples at which the commanded mode differs from the previous one."""
+    m = np.asarray(mode)
+    return int(np.count_nonzero(m[1:] != m[:-1])) if m.size > 1 else 0
+
+
+def replenishments(
+    t: np.ndarray, pump_on: np.ndarray, e_pump: np.ndarray, Ts: float
+) -> list[dict[str, float]]:
+    """Tank replenishments during tracking (VC), from the runs of ``pump_on == 1``.
+
+    Each run of consecutive "on" samples is one replenishment:
+
+    * ``start_s``: time of its first "on" sample [s];
+    * ``duration_s``: number of "on" samples times ``Ts`` [s];
+    * ``energy_J``: increase of the cumulative pump energy from the sample
+      before the run to the sample before the next run (or the end), so
+      the motor's spin-down after switch-off is included [J].
+
+    Parameters
+    ----------
+    t : array
+        Sample times [s].
+    pump_on : array of 0/1
+        Pump switch S_p at each sample.
+    e_pump : array
+        Cumulative pump energy [J].
+    Ts : float
+        Sample period [s].
+    """
+    on = np.asarray(pump_on).astype(bool)
+    e = np.asarray(e_pump, float)
+    if on.size == 0:
+        return []
+    d = np.diff(np.concatenate([[False], on, [False]]).astype(np.int8))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)  # exclusive
+    out = []
+    for j, (a, b) in enumerate(zip(starts, ends)):
+        nxt = starts[j + 1] - 1 if j + 1 < len(starts) else len(e) - 1
+        before = e[a - 1] if a > 0 else 0.0
+        out.append(
+            {
+                "start_s": float(t[a]),
+                "duration_s": float((b - a) * Ts),
+                "energy_J": float(e[nxt] - before),
+            }
+        )
+    return out
+
+
+def energy_by_cycle_J(
+    t: np.ndarray, e_system: np.ndarray, n_patterns: int, offset_J: float = 0.0
+) -> list[float]:
+    """Cumulative system energy after each completed working cycle [J].
+
+    Cycle i ends at ``1.5 + 3 i`` s; the value is the cumulative energy at
+    the last sample not after that instant, plus ``offset_J`` (the VC tank
+    pre-charge). Cycles that end after the record are left out.
+    """
+    t = np.asarray(t, float)
+    e = np.asarray(e_system, float)
+    out = []
+    for tc in cycle_end_times(n_patterns):
+        if tc > t[-1] + _EPS_T:
+            break
+        out.append(float(e[_idx_at_or_before(t, tc)] + offset_J))
+    return out
+
+
+def energy_saving(e_dpc: Sequence[float], e_vc: Sequence[float]) -> list[float]:
+    """Saving of DPC over VC, ``1 - E_DPC / E_VC`` per cycle [-] (SPEC 6.3)."""
+    n = min(len(e_dpc), len(e_vc))
+    return [1.0 - float(e_dpc[i]) / float(e_vc[i]) if e_vc[i] > 0 else math.nan for i in range(n)]
+
+
+def solve_time_stats(solve_ms: np.ndarray) -> dict[str, float | None]:
+    """Median, 99th percentile, mean and maximum of the controller solve time [ms]."""
+    s = np.asarray(solve_ms, float)
+    s = s[np.isfinite(s)]
+    if s.size == 0:
+        return {"median": None, "p99": None, "max": None, "mean": None}
+    return {
+        "median": float(np.median(s)),
+        "p99": float(np.percentile(s, 99)),
+        "max": float(np.max(s)),
+        "mean": float(np.mean(s)),
+    }
+
+
+# --------------------------------------------------------------------------
+# all metrics of one run
+# --------------------------------------------------------------------------
+
+_REQUIRED_COLUMNS = ("t_s", "yd_m", "y_m", "mode", "e_pump_J", "e_valve_J", "e_system_J")
+
+
+def _col(data: Any, name: str) -> np.ndarray:
+    try:
+        return np.asarray(data[name])
+    except KeyError:
+        raise PneumpcInputError(f"time series has no column {name!r}") from None
+
+
+def compute_metrics(
+    data: Any,
+    *,
+    experiment: str,
+    circuit: str,
+    n_patterns: int,
+    init_time_s: float = 0.0,
+    init_energy_J: float = 0.0,
+    init_in_totals: bool = False,
+    upto_cycles: int | None = None,
+    rules: MetricRules = MetricRules(),
+) -> dict[str, Any]:
+    """Every metric of SPEC 7 for one run, keyed as ``metrics.json`` (SPEC 10.3).
+
+    Parameters
+    ----------
+    data : pandas.DataFrame or mapping of arrays
+        The run's time series with the closed loop's columns (``t_s``,
+        ``yd_m``, ``y_m``, ``mode``, ``e_*_J``, ``pt_Pa``, ``pump_on``,
+        ``solve_ms``), tracking only, ``t_s`` from 0.
+    experiment : str
+        Experiment name.
+    circuit : str
+        ``"DPC"`` or ``"VC"``.
+    n_patterns : int
+        Cycloidal patterns of the setpoint.
+    init_time_s, init_energy_J : float
+        VC tank pre-charge time [s] and energy [J] (0 for DPC).
+    init_in_totals : bool
+        Add the pre-charge energy to the pump and system totals (the short
+        VC tests do; the long test reports it separately).
+    upto_cycles : int, optional
+        Evaluate only the first ``upto_cycles`` working cycles (used to
+        compare VC-long with DPC-long over 29 cycles).
+    rules : MetricRules
+        Thresholds of the flags.
+
+    Returns
+    -------
+    dict
+        JSON-ready metrics; the SPEC 10.3 keys plus extras (``sse_notes``,
+        ``stalled``, ``switches_per_s``, ...).
+    """
+    circuit = str(circuit).upper()
+    t = _col(data, "t_s").astype(float)
+    if t.size < 2:
+        raise PneumpcInputError("time series has fewer than two samples; nothing to evaluate")
+    n_cycles = n_patterns
+    if upto_cycles is not None:
+        n_cycles = min(int(upto_cycles), n_patterns)
+        keep = t <= cycle_end_times(n_cycles)[-1] + _EPS_T if n_cycles > 0 else t <= 1.5 + _EPS_T
+        data = {c: _col(data, c)[keep] for c in _columns(data)}
+        t = t[keep]
+    y = _col(data, "y_m").astype(float)
+    yd = _col(data, "yd_m").astype(float)
+    mode = _col(data, "mode").astype(int)
+    Ts = float(np.median(np.diff(t)))
+    mv = moves(n_cycles)
+    sse = sse_analysis(t, y, yd, mode, mv, rules)
+    os_ = overshoots_mm(t, y, mv, sse)
+    values = [s.value_mm for s in sse]
+    finite = [abs(v) for v in values if v is not None]
+    e_pump = _col(data, "e_pump_J").astype(float)
+    e_valve = _col(data, "e_valve_J").astype(float)
+    e_sys = _col(data, "e_system_J").astype(float)
+    extra_init = float(init_energy_J) if (circuit == "VC" and init_in_totals) else 0.0
+    switches = mode_switches(mode)
+    duration = float(t[-1] - t[0] + Ts)
+    cols = _columns(data)
+    solve = _col(data, "solve_ms").astype(float) if "solve_ms" in cols else np.array([])
+    fallback = np.asarray(_col(data, "fallback"), dtype=str) if "fallback" in cols else np.full(solve.size, "")
+    n_fallback = int(np.count_nonzero(fallback != ""))
+    solve = solve[fallback == ""] if solve.size == fallback.size else solve  # solved samples only
+    out: dict[str, Any] = {
+        "experiment": experiment,
+        "circuit": circuit,
+        "rmse_mm": rmse_mm(y, yd),
+        "mae_mm": mae_mm(y, yd),
+        "sse_mm": values,
+        "sse_flags": [s.flag for s in sse],
+        "msse_mm": float(np.mean(finite)) if finite else None,
+        "os_mm": os_,
+        "mos_mm": float(np.mean(np.abs(os_))) if os_ else None,
+        "start_time_s": start_time_s(t, mode, mv[0].dwell_end_s),
+        "settling_time_s": settling_time_s(t, y, mode, mv[0], rules),
+        "energy_J": {
+            "pump": float(e_pump[-1]) + extra_init,
+            "valve": float(e_valve[-1]),
+            "system": float(e_sys[-1]) + extra_init,
+        },
+        "mode_switches": switches,
+        "solve_time_ms": solve_time_stats(solve),
+        "sdsse_mm": population_std(values),
+        "energy_by_cycle_J": energy_by_cycle_J(
+            t, e_sys, n_cycles, float(init_energy_J) if circuit == "VC" else 0.0
+        ),
+        # extras
+        "switches_per_s": switches / duration,
+        "fallbacks": n_fallback,
+        "duration_s": duration,
+        "n_patterns": n_cycles,
+        "sse_notes": [s.note for s in sse],
+        "sse_windows_s": [list(s.window_s) for s in sse],
+        "settled_at_s": [s.settled_s for s in sse],
+        "stalled": any(s.note.startswith("stalled") for s in sse),
+        "energy_tracking_J": {
+            "pump": float(e_pump[-1]),
+            "valve": float(e_valve[-1]),
+            "system": float(e_sys[-1]),
+        },
+        "init_in_totals": bool(init_in_totals and circuit == "VC"),
+        "metric_rules": {
+            "settle_samples": rules.settle_samples,
+            "settle_tol_m": rules.settle_tol_m,
+            "reach_fraction": rules.reach_fraction,
+            "late_window_s": rules.late_window_s,
+            "drift_min_m": rules.drift_min_m,
+            "creep_speed_max_m_s": rules.creep_speed_max_m_s,
+        },
+    }
+    if circuit == "VC":
+        pt = _col(data, "pt_Pa").astype(float)
+        pump_on = _col(data, "pump_on").astype(int)
+        out["tank_pressure_drop_kPa"] = float(pt[0] - pt[-1]) / 1e3
+        out["tank_pressure_min_kPa"] = float(np.nanmin(pt)) / 1e3
+        out["init_time_s"] = float(init_time_s)
+        out["init_energy_J"] = float(init_energy_J)
+        out["replenishments"] = replenishments(t, pump_on, e_pump, Ts)
+    return out
+
+
+def _columns(data: Any) -> list[str]:
+    if hasattr(data, "columns"):
+        return list(data.columns)
+    if isinstance(data, Mapping):
+        return list(data.keys())
+    raise PneumpcInputError("time series must be a DataFrame or a mapping of columns")

@@ -1,0 +1,145 @@
+"""The published experiments, by name (SPEC 6.2, 6.3, 5.3).
+
+=================  =======  ==============================================================
+name               circuit  what
+=================  =======  ==============================================================
+PTest1..PTest6     DPC      parameter studies, 7.5 s (SPEC 6.2, DVMPC3P table)
+VTest1..VTest6     VC       parameter studies, 7.5 s, tank pre-charged, pre-charge counted
+DPC-long           DPC      29 patterns (88.5 s), PTest5 parameters (SPEC 6.3)
+VC-long            VC       pre-charge, then 40 patterns, VTest6 parameters (SPEC 6.3)
+DPC-long-Nm5       DPC      DPC-long with the PTest5-Nm5 horizon (pneumpc addition, docs/decisions.md D-E)
+VC-long-Nm5        VC       VC-long with the VTest6-Nm5 horizon (pneumpc addition)
+PTest5-Nm5/-Nm6    DPC      PTest5 weights, Nm = 5 / 6, Ndelta = 3 (long horizon, SPEC 5.3)
+VTest6-Nm5/-Nm6    VC       VTest6 weights, Nm = 5 / 6, Ndelta = 3
+=================  =======  ==============================================================
+
+Names are case-insensitive. :func:`get_experiment` returns a frozen
+:class:`~pneumpc.experiments.config.ExperimentConfig`; change it with
+:func:`~pneumpc.experiments.config.apply_overrides`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from pneumpc.errors import PneumpcInputError
+from pneumpc.control.config import preset
+from pneumpc.experiments.config import ExperimentConfig
+
+__all__ = ["EXPERIMENTS", "get_experiment", "experiment_names", "QUICK_SET", "FULL_SET",
+           "QUICK_OVERRIDES", "LONG_PAIRS"]
+
+
+def _entry(name: str, circuit: str, what: str) -> ExperimentConfig:
+    vc = circuit == "VC"
+    return ExperimentConfig(
+        name=name,
+        circuit=circuit,
+        description=what,
+        n_patterns=2,
+        controller=preset(name),  # the published table, SPEC 6.2 (pneumpc.control.config)
+        init_in_totals=vc,
+    )
+
+
+_TABLE = [
+    # DVMPC3P on DPC, SPEC 6.2: Np, Nm, Ndelta, w_bi, w_v, w_p
+    _entry("PTest1", "DPC", "DPC, Np=6 Nm=1 Ndelta=6, tracking terms only, w_bi=1 (SPEC 6.2)"),
+    _entry("PTest2", "DPC", "DPC, Np=6 Nm=2 Ndelta=3, tracking terms only, w_bi=1 (SPEC 6.2)"),
+    _entry("PTest3", "DPC", "DPC, Np=6 Nm=3 Ndelta=2, tracking terms only, w_bi=0.7 (SPEC 6.2)"),
+    _entry("PTest4", "DPC", "DPC, Np=9 Nm=3 Ndelta=3, tracking terms only, w_bi=1 (SPEC 6.2)"),
+    _entry("PTest5", "DPC", "DPC, Np=6 Nm=3 Ndelta=2, w_bi=0.45, w_v=1.7e-4, w_p=9e-5 (SPEC 6.2)"),
+    _entry("PTest6", "DPC", "DPC, Np=9 Nm=3 Ndelta=3, w_bi=0.5, w_v=1.8e-3, w_p=1.3e-4 (SPEC 6.2)"),
+    # DVMPC3V on VC, SPEC 6.2: Np, Nm, Ndelta, w_i, w_v, w_cv; tank pre-charged, pre-charge counted
+    _entry("VTest1", "VC", "VC, Np=6 Nm=1 Ndelta=6, tracking terms only, w_i=1 (SPEC 6.2)"),
+    _entry("VTest2", "VC", "VC, Np=6 Nm=2 Ndelta=3, tracking terms only, w_i=1 (SPEC 6.2)"),
+    _entry("VTest3", "VC", "VC, Np=6 Nm=3 Ndelta=2, tracking terms only, w_i=1 (SPEC 6.2)"),
+    _entry("VTest4", "VC", "VC, Np=9 Nm=3 Ndelta=3, tracking terms only, w_i=1 (SPEC 6.2)"),
+    _entry("VTest5", "VC", "VC, Np=6 Nm=3 Ndelta=2, w_i=1, w_v=1e-12, w_cv=4e-3 (SPEC 6.2)"),
+    _entry("VTest6", "VC", "VC, Np=9 Nm=3 Ndelta=3, w_i=1, w_v=0, w_cv=1.5e-3 (SPEC 6.2)"),
+]
+
+_BY = {c.name: c for c in _TABLE}
+
+
+def _variant(base: str, name: str, what: str, **changes) -> ExperimentConfig:
+    b = _BY[base]
+    ctrl = b.controller.replace(**changes.pop("controller", {})) if "controller" in changes else b.controller
+    return dataclasses.replace(b, name=name, description=what, controller=ctrl, **changes)
+
+
+_TABLE += [
+    _variant(
+        "PTest5", "DPC-long",
+        "DPC long-duration test: PTest5 parameters, 29 patterns, 88.5 s (SPEC 6.3)",
+        n_patterns=29, long=True,
+    ),
+    _variant(
+        "VTest6", "VC-long",
+        "VC long-duration test: tank pre-charged to 200 kPa (reported separately as "
+        "initialisation), then 40 patterns with 150/200 kPa replenishment, VTest6 parameters (SPEC 6.3)",
+        n_patterns=40, long=True, init_in_totals=False,
+    ),
+    _variant(
+        "PTest5", "DPC-long-Nm5",
+        "DPC long-duration test with the long horizon of PTest5-Nm5 (Nm=5, Ndelta=3, Np=15), "
+        "29 patterns: the DPC-vs-VC energy comparison where the source's Np=6 stalls (SPEC 5.3)",
+        n_patterns=29, long=True, controller={"Nm": 5, "Ndelta": 3},
+    ),
+    _variant(
+        "VTest6", "VC-long-Nm5",
+        "VC long-duration test with the long horizon of VTest6-Nm5 (Nm=5, Ndelta=3, Np=15): "
+        "pre-charge, then 40 patterns (SPEC 5.3, 6.3)",
+        n_patterns=40, long=True, init_in_totals=False, controller={"Nm": 5, "Ndelta": 3},
+    ),
+    _variant("PTest5", "PTest5-Nm5", "PTest5 weights with a long horizon: Nm=5, Ndelta=3, Np=15 (SPEC 5.3)",
+             controller={"Nm": 5, "Ndelta": 3}),
+    _variant("PTest5", "PTest5-Nm6", "PTest5 weights with a long horizon: Nm=6, Ndelta=3, Np=18 (SPEC 5.3)",
+             controller={"Nm": 6, "Ndelta": 3}),
+    _variant("VTest6", "VTest6-Nm5", "VTest6 weights with a long horizon: Nm=5, Ndelta=3, Np=15 (SPEC 5.3)",
+             controller={"Nm": 5, "Ndelta": 3}),
+    _variant("VTest6", "VTest6-Nm6", "VTest6 weights with a long horizon: Nm=6, Ndelta=3, Np=18 (SPEC 5.3)",
+             controller={"Nm": 6, "Ndelta": 3}),
+]
+
+#: every registered experiment, by canonical name, in report order
+EXPERIMENTS: dict[str, ExperimentConfig] = {c.name: c for c in _TABLE}
+
+#: what ``pneumpc reproduce`` runs
+FULL_SET: tuple[str, ...] = tuple(EXPERIMENTS)
+#: what ``pneumpc reproduce --quick`` runs (long tests shortened, see QUICK_OVERRIDES)
+QUICK_SET: tuple[str, ...] = ("PTest5", "VTest6", "DPC-long", "VC-long", "DPC-long-Nm5", "VC-long-Nm5")
+#: overrides ``--quick`` applies to shorten the long tests
+QUICK_OVERRIDES: dict[str, dict[str, str]] = {
+    "DPC-long": {"n_patterns": "4"},
+    "VC-long": {"n_patterns": "4"},
+    "DPC-long-Nm5": {"n_patterns": "4"},
+    "VC-long-Nm5": {"n_patterns": "4"},
+}
+#: long-duration pairs compared in the report: (label, DPC test, VC test)
+LONG_PAIRS: tuple[tuple[str, str, str], ...] = (
+    ("source settings (PTest5 / VTest6)", "DPC-long", "VC-long"),
+    ("long horizon, Nm=5 Ndelta=3 (PTest5-Nm5 / VTest6-Nm5)", "DPC-long-Nm5", "VC-long-Nm5"),
+)
+
+
+def experiment_names() -> list[str]:
+    """The canonical names, in report order."""
+    return list(EXPERIMENTS)
+
+
+def get_experiment(name: str) -> ExperimentConfig:
+    """The registered experiment called ``name`` (case-insensitive).
+
+    Raises
+    ------
+    PneumpcInputError
+        For an unknown name; the message lists the valid ones.
+    """
+    key = str(name).strip().lower()
+    for canon, cfg in EXPERIMENTS.items():
+        if canon.lower() == key:
+            return cfg
+    raise PneumpcInputError(
+        f"unknown experiment {name!r}; valid names (case-insensitive): {', '.join(EXPERIMENTS)}"
+    )

@@ -1,0 +1,309 @@
+"""Run every experiment in parallel and write the reproduction report (SPEC 10.2).
+
+:func:`reproduce` is what ``pneumpc reproduce`` calls. The experiments run
+in worker processes (:class:`concurrent.futures.ProcessPoolExecutor`, one
+per core by default), longest first; each writes its own run folder
+``DIR/NAME/`` exactly as ``pneumpc run NAME --out DIR/NAME`` would. A
+progress bar counts simulated samples across all workers.
+
+Before anything is simulated, every run folder is checked: it must be
+writable, and it must not hold another run unless ``force`` is given. A
+folder that already holds a *complete* run of the *same* configuration is
+reused (so re-running an interrupted ``reproduce`` only runs what is
+missing); a folder with an unfinished (incomplete or failed) run of the same
+configuration is run again. Any other existing run stops ``reproduce`` before
+anything runs, unless ``force``. A failing experiment does not stop the
+others; the report lists it.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue as _queue
+import signal
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from pneumpc.errors import PneumpcInputError
+from pneumpc.experiments.config import ExperimentConfig, apply_overrides, config_fingerprint
+from pneumpc.experiments.records import check_writable, read_status
+from pneumpc.experiments.registry import FULL_SET, QUICK_OVERRIDES, QUICK_SET, get_experiment
+
+__all__ = ["reproduce", "reproduce_configs", "ReproduceSummary"]
+
+
+@dataclass
+class ReproduceSummary:
+    """Outcome of :func:`reproduce`.
+
+    Attributes
+    ----------
+    out_dir : Path
+    ran, reused : list of str
+        Experiments simulated now / taken from an earlier complete run.
+    failed : dict
+        Experiment -> error message.
+    wall_time_s : float
+        Wall-clock time of the whole reproduction [s].
+    report : dict
+        Paths written by :func:`pneumpc.experiments.report.build_report`.
+    """
+
+    out_dir: Path
+    ran: list[str]
+    reused: list[str]
+    failed: dict[str, str]
+    wall_time_s: float
+    report: dict[str, Path]
+
+
+def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None) -> list[ExperimentConfig]:
+    """The configurations ``reproduce`` runs (``--quick``: the reduced set, long tests shortened)."""
+    chosen = list(names) if names else list(QUICK_SET if quick else FULL_SET)
+    out = []
+    for n in chosen:
+        cfg = get_experiment(n)
+        if quick and cfg.name in QUICK_OVERRIDES:
+            cfg = apply_overrides(cfg, QUICK_OVERRIDES[cfg.name])
+        out.append(cfg)
+    return out
+
+
+def _cost(cfg: ExperimentConfig) -> float:
+    """Rough relative run time, to start the longest runs first."""
+    return cfg.n_steps * (1.0 + 0.2 * cfg.controller.Np) * (1.0 + 0.3 * max(0, cfg.controller.Nm - 3))
+
+
+_PROGRESS_Q: Any = None  # set in each worker process by _init_worker
+
+
+def _init_worker(q: Any) -> None:
+    global _PROGRESS_Q
+    _PROGRESS_Q = q
+
+
+def _worker(cfg: ExperimentConfig, run_dir: str, force: bool, csv: bool,
+            simulate: Callable[..., Any] | None) -> tuple[str, str, str]:
+    """Run one experiment in a worker; returns (name, status, message)."""
+    from pneumpc.experiments.runner import run_experiment
+
+    last = [0]
+
+    def progress(done: int, total: int) -> None:
+        if _PROGRESS_Q is not None:
+            try:
+                _PROGRESS_Q.put_nowait((cfg.name, done - last[0]))
+            except Exception:  # noqa: BLE001 - progress display only
+                pass
+        last[0] = done
+
+    try:
+        out = run_experiment(cfg, run_dir, force=force, csv=csv, progress=progress, simulate=simulate)
+        return cfg.name, "complete", f"{out.wall_time_s:.1f} s"
+    except KeyboardInterrupt:
+        # the record is saved and marked incomplete; this worker must not pick up more work
+        os._exit(130)
+    except Exception as exc:  # noqa: BLE001 - reported, the others go on
+        return cfg.name, "failed", f"{type(exc).__name__}: {exc}"
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    quick: bool = False,
+    jobs: int | None = None,
+    force: bool = False,
+    names: Sequence[str] | None = None,
+    csv: bool = False,
+    progress: bool = True,
+    simulate: Callable[..., Any] | None = None,
+) -> ReproduceSummary:
+    """Run the experiments and write ``DIR/report.md``, ``DIR/report.html``, tables and figures.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output folder; one run folder per experiment is made inside.
+    quick : bool
+        Run the reduced set (PTest5, VTest6, shortened long tests).
+    jobs : int, optional
+        Worker processes (default: the number of cores). 1 runs in this process.
+    force : bool
+        Overwrite run folders that hold other runs.
+    names : sequence of str, optional
+        Run only these experiments.
+    csv : bool
+        Also write each run's ``timeseries.csv``.
+    progress : bool
+        Show a progress bar (tqdm, on stderr).
+    simulate : callable, optional
+        Replacement closed loop (tests); must be picklable when ``jobs > 1``.
+    """
+    from tqdm import tqdm
+
+    from pneumpc.experiments.report import build_report
+
+    t0 = time.perf_counter()
+    out = check_writable(out_dir)
+    configs = reproduce_configs(quick, names)
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+
+    # every folder checked before anything runs
+    todo: list[ExperimentConfig] = []
+    reused: list[str] = []
+    conflicts: list[str] = []
+    redo: set[str] = set()
+    for cfg in configs:
+        d = out / cfg.name
+        check_writable(d)
+        st = read_status(d)
+        if st is None:
+            todo.append(cfg)
+        elif st.get("status") == "complete" and st.get("fingerprint") == config_fingerprint(cfg) and not force:
+            reused.append(cfg.name)
+        elif force:
+            todo.append(cfg)
+        elif st.get("status") != "complete" and st.get("fingerprint") == config_fingerprint(cfg):
+            todo.append(cfg)  # an unfinished run of the same configuration: run it again
+            redo.add(cfg.name)
+        else:
+            conflicts.append(f"{cfg.name} ({st.get('status')}, "
+                             f"{'same' if st.get('fingerprint') == config_fingerprint(cfg) else 'other'} configuration)")
+    if conflicts:
+        raise PneumpcInputError(
+            f"{str(out)!r} already holds runs that reproduce would overwrite: {', '.join(conflicts)}; "
+            "pass --force to overwrite them, or choose another --out"
+        )
+
+    todo.sort(key=_cost, reverse=True)
+    total = sum(c.n_steps for c in todo)
+    bar = tqdm(total=total, unit="sample", desc="reproduce", disable=not progress, dynamic_ncols=True,
+               smoothing=0.05)
+    results: dict[str, tuple[str, str]] = {}
+    try:
+        if jobs == 1 or len(todo) <= 1:
+            for cfg in todo:
+                bar.set_postfix_str(cfg.name)
+                name, status, msg = _run_inline(cfg, out, force or cfg.name in redo, csv, bar, simulate)
+                results[name] = (status, msg)
+                if status == "incomplete":
+                    raise KeyboardInterrupt
+        else:
+            _prewarm(todo)  # compile once here; forked workers inherit the compiled code
+            q = mp.Queue()
+            pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), initializer=_init_worker,
+                                       initargs=(q,))
+            try:
+                futs: dict[Future, str] = {
+                    pool.submit(_worker, cfg, str(out / cfg.name), force or cfg.name in redo, csv,
+                                simulate): cfg.name
+                    for cfg in todo
+                }
+                pending = set(futs)
+                while pending:
+                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                    _drain(q, bar)
+                    for f in done:
+                        name, status, msg = f.result()
+                        results[name] = (status, msg)
+                    running = [futs[f] for f in pending if f.running()]
+                    bar.set_postfix_str(",".join(running)[:60])
+                _drain(q, bar)
+            except BaseException:
+                # interrupted: let running workers save their records (SIGINT -> incomplete),
+                # drop the experiments not started yet
+                procs = list((getattr(pool, "_processes", None) or {}).values())
+                pool.shutdown(wait=False, cancel_futures=True)
+                for p in procs:
+                    try:
+                        os.kill(p.pid, signal.SIGINT)
+                    except OSError:
+                        pass
+                pool.shutdown(wait=True)
+                raise
+            pool.shutdown(wait=True)
+            q.close()
+    finally:
+        bar.close()
+        wall = time.perf_counter() - t0
+        info = {
+            "set": "quick (--quick)" if quick else "full",
+            "jobs": jobs,
+            "wall time": f"{wall:.0f} s",
+        }
+        if reused:
+            info["reused from an earlier run"] = ", ".join(reused)
+        interrupted = sys.exc_info()[0] is not None
+        if interrupted:
+            info["interrupted"] = "yes: the report shows what had finished"
+        try:
+            report = build_report(out, [c.name for c in configs], info=info)
+        except Exception:
+            if not interrupted:
+                raise
+            report = {}  # do not mask the interruption with a report error
+    failed = {n: m for n, (s, m) in results.items() if s != "complete"}
+    ran = [n for n, (s, _) in results.items() if s == "complete"]
+    return ReproduceSummary(out, ran, reused, failed, wall, report)
+
+
+def _run_inline(cfg: ExperimentConfig, out: Path, force: bool, csv: bool, bar: Any,
+                simulate: Callable[..., Any] | None) -> tuple[str, str, str]:
+    from pneumpc.experiments.runner import run_experiment
+
+    last = [0]
+
+    def progress(done: int, total: int) -> None:
+        bar.update(done - last[0])
+        last[0] = done
+
+    try:
+        o = run_experiment(cfg, out / cfg.name, force=force, csv=csv, progress=progress, simulate=simulate)
+        return cfg.name, "complete", f"{o.wall_time_s:.1f} s"
+    except KeyboardInterrupt:
+        return cfg.name, "incomplete", "interrupted"
+    except PneumpcInputError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        return cfg.name, "failed", f"{type(exc).__name__}: {exc}"
+
+
+def _prewarm(configs: Sequence[ExperimentConfig]) -> None:
+    """Run a few samples of each circuit's closed loop so compiled kernels exist before forking.
+
+    With a cold numba cache every worker would otherwise compile the same
+    kernels at the same time. Best effort: a failure here is left to the
+    real runs to report.
+    """
+    import dataclasses
+
+    from pneumpc.closedloop import simulate_closed_loop
+    from pneumpc.experiments.build import make_parts
+
+    seen: set[str] = set()
+    for cfg in configs:
+        if cfg.circuit in seen:
+            continue
+        seen.add(cfg.circuit)
+        try:
+            plant, ctrl, sup, sp = make_parts(dataclasses.replace(cfg, n_patterns=0))
+            simulate_closed_loop(plant, ctrl, sp, n_steps=3, supervisor=sup)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _drain(q: Any, bar: Any) -> None:
+    n = 0
+    while True:
+        try:
+            _, d = q.get_nowait()
+        except (_queue.Empty, EOFError, OSError):
+            break
+        n += d
+    if n:
+        bar.update(n)

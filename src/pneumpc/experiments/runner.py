@@ -1,0 +1,245 @@
+"""Run one experiment into a folder: time series, metrics, figures (SPEC 6, 7, 10.2).
+
+:func:`run_experiment` is what ``pneumpc run`` calls:
+
+1. the output folder is checked (writable; not holding another run unless
+   ``force``) **before** anything is simulated;
+2. the closed loop runs with a :class:`~pneumpc.experiments.records.RunRecorder`
+   as its ``on_sample`` hook, so the time series reaches the disk every
+   few seconds of simulated time;
+3. if the run is interrupted (Ctrl-C, SIGTERM, an exception) what was
+   recorded is kept as ``timeseries.parquet``, metrics are computed over it
+   where possible, and ``status.json`` says ``"incomplete"`` (or
+   ``"failed"``) with the reason;
+4. otherwise ``metrics.json``, ``timeseries.parquet`` (``.csv``) and the
+   test figure are written and the status becomes ``"complete"``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from pneumpc._version import __version__
+from pneumpc.experiments.config import (
+    ExperimentConfig,
+    config_fingerprint,
+    config_to_dict,
+    config_to_toml,
+)
+from pneumpc.experiments.metrics import compute_metrics
+from pneumpc.experiments.records import RunRecorder, prepare_run_dir
+
+__all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable"]
+
+ProgressFn = Callable[[int, int], None]
+
+
+@dataclass
+class RunOutcome:
+    """What :func:`run_experiment` produced.
+
+    Attributes
+    ----------
+    config : ExperimentConfig
+    dir : Path
+        The run folder.
+    status : str
+        ``"complete"`` (the only status a returned outcome has; an
+        interrupted run raises after recording).
+    metrics : dict
+        The metrics.json content.
+    timeseries : pandas.DataFrame
+        The recorded time series.
+    wall_time_s : float
+        Wall-clock time of the run [s].
+    """
+
+    config: ExperimentConfig
+    dir: Path
+    status: str
+    metrics: dict[str, Any]
+    timeseries: pd.DataFrame
+    wall_time_s: float
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The recorded time series (closed-loop columns, SI units)."""
+        return self.timeseries
+
+    def plot(self) -> Any:
+        """The test figure (:func:`pneumpc.experiments.figures.plot_test`); never shown."""
+        from pneumpc.experiments.figures import plot_test
+
+        return plot_test(self.timeseries, self.metrics, title=self.config.name)
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with NaN/inf floats as None and numpy scalars as Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as strict JSON (no NaN) atomically."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
+    tmp.replace(path)
+
+
+# --------------------------------------------------------------------------
+# the simulation
+# --------------------------------------------------------------------------
+
+
+def simulate_experiment(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None) -> Any:
+    """Build plant, controller (and the VC supervisor) for ``cfg`` and run the closed loop.
+
+    Returns the closed loop's ``ClosedLoopResult`` (``.to_pandas()``,
+    ``init_time_s``, ``init_energy_J``).
+    """
+    from pneumpc.experiments.build import build_closed_loop
+
+    return build_closed_loop(cfg, on_sample=on_sample)
+
+
+def run_experiment(
+    cfg: ExperimentConfig,
+    out_dir: str | Path,
+    *,
+    force: bool = False,
+    csv: bool = False,
+    figures: bool = True,
+    progress: ProgressFn | None = None,
+    on_sample: Callable[[dict], None] | None = None,
+    simulate: Callable[..., Any] | None = None,
+    chunk_rows: int = 500,
+) -> RunOutcome:
+    """Run ``cfg`` and write its run folder (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : ExperimentConfig
+        The experiment.
+    out_dir : path
+        The run folder (created if missing).
+    force : bool
+        Overwrite a run already in ``out_dir``.
+    csv : bool
+        Also write ``timeseries.csv``.
+    figures : bool
+        Write the test figure ``<name>.png``.
+    progress : callable, optional
+        ``progress(samples_done, samples_total)``, called every 50 samples.
+    on_sample : callable, optional
+        Extra per-sample hook (after the recorder).
+    simulate : callable, optional
+        ``simulate(cfg, on_sample=...) -> ClosedLoopResult``; the default
+        builds the real plant and controller (tests inject fakes).
+    chunk_rows : int
+        Samples per Parquet part.
+
+    Raises
+    ------
+    PneumpcInputError
+        If ``out_dir`` cannot be written or holds a run (without ``force``),
+        before anything is simulated.
+    KeyboardInterrupt, Exception
+        Whatever stopped the simulation, after the record was saved and
+        marked incomplete.
+    """
+    run_dir = prepare_run_dir(out_dir, force=force)
+    fp = config_fingerprint(cfg)
+    rec = RunRecorder(run_dir, experiment=cfg.name, fingerprint=fp, chunk_rows=chunk_rows)
+    total = cfg.n_steps
+    rec.start(config_to_toml(cfg), circuit=cfg.circuit, n_steps=total, overrides=list(cfg.overrides))
+    sim = simulate or simulate_experiment
+
+    def hook(row: dict) -> None:
+        rec.on_sample(row)
+        if on_sample is not None:
+            on_sample(row)
+        if progress is not None and rec.samples % 50 == 0:
+            progress(rec.samples, total)
+
+    t0 = time.perf_counter()
+    try:
+        result = sim(cfg, on_sample=hook)
+    except BaseException as exc:
+        kind = "incomplete" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "failed"
+        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+        df = rec.close(kind, reason=reason, csv=csv, wall_time_s=time.perf_counter() - t0)
+        _partial_metrics(cfg, df, run_dir, reason)
+        raise
+    wall = time.perf_counter() - t0
+    if progress is not None:
+        progress(total, total)
+    rec.close("incomplete", reason="simulation finished; writing metrics", csv=False, wall_time_s=wall)
+    df = result.to_pandas()
+    df.to_parquet(run_dir / "timeseries.parquet", index=False)  # the result is authoritative
+    if csv:
+        df.to_csv(run_dir / "timeseries.csv", index=False)
+    metrics = _metrics(cfg, df, result)
+    metrics.update(
+        complete=True,
+        status="complete",
+        wall_time_s=wall,
+        fingerprint=fp,
+        pneumpc_version=__version__,
+        config=config_to_dict(cfg),
+    )
+    write_json(run_dir / "metrics.json", metrics)
+    if figures:
+        from pneumpc.experiments.figures import plot_test, save_figure
+
+        save_figure(plot_test(df, metrics, title=cfg.name), run_dir / f"{cfg.name}.png")
+    rec.update(status="complete", reason="")
+    return RunOutcome(cfg, run_dir, "complete", metrics, df, wall)
+
+
+def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None) -> dict[str, Any]:
+    init_t = float(getattr(result, "init_time_s", 0.0) or 0.0)
+    init_e = float(getattr(result, "init_energy_J", 0.0) or 0.0)
+    m = compute_metrics(
+        df,
+        experiment=cfg.name,
+        circuit=cfg.circuit,
+        n_patterns=cfg.n_patterns,
+        init_time_s=init_t,
+        init_energy_J=init_e,
+        init_in_totals=cfg.init_in_totals,
+        rules=cfg.metrics,
+    )
+    m["long"] = cfg.long
+    m["description"] = cfg.description
+    m["overrides"] = list(cfg.overrides)
+    return m
+
+
+def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, reason: str) -> None:
+    """Metrics over what an interrupted run recorded (best effort; never raises)."""
+    try:
+        if len(df) < 2:
+            return
+        m = _metrics(cfg, df)
+        m.update(complete=False, status="incomplete", reason=reason,
+                 config=config_to_dict(cfg), pneumpc_version=__version__)
+        write_json(run_dir / "metrics.json", m)
+    except Exception:  # noqa: BLE001 - the record itself is what matters
+        pass
