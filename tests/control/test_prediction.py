@@ -83,8 +83,8 @@ def test_hard_stop_holds_position():
 
 
 def test_dpc_pump_flow_only_while_mode_runs_pump():
-    """D-C1: after M2 ends the ARX speed lingers, but CV1 is closed: no more air into A,
-    while the motor still draws power (E_p > 0)."""
+    """D-C1, D-P7: after M2 ends the ARX speed lingers, but CV1 is closed: no more air
+    into A, and the coasting motor is not energised: no electrical power (E_p == 0)."""
     x0 = np.zeros(L.X_SIZE)
     x0[L.X_PA] = x0[L.X_PB] = 1.5e5
     x0[L.X_Y] = 0.06
@@ -95,4 +95,4 @@ def test_dpc_pump_flow_only_while_mode_runs_pump():
                np.zeros(3), np.zeros(3), np.zeros(3), L.DPC, MP, L.MODE_TABLE, traj)
     assert traj[1, L.X_PA] == 1.5e5            # no flow into A under M1
     assert traj[1, L.X_NA] > 4000.0            # the motor is still turning
-    assert traj[1, L.X_EP] > 0.0
+    assert traj[1, L.X_EP] == 0.0

@@ -99,7 +99,7 @@ def test_valve_coil_energies_follow_the_spec_recursion():
 
 
 def test_pump_energy_equals_an_independent_integral_of_the_power_polynomial():
-    # VC, valves closed: S_p on for 0.4 s then off for 0.2 s (spin-down included)
+    # VC, valves closed: S_p on for 0.4 s then off for 0.2 s (the spin-down draws no power)
     n_on, n_off = 40, 20
     sp = [True] * n_on + [False] * n_off
     p = VCPlant()
@@ -121,11 +121,15 @@ def test_pump_energy_equals_an_independent_integral_of_the_power_polynomial():
     # between samples) and the tank pressure linear between the sampled true values
     # (Pt rises 5 kPa in all, smoothly: its curvature inside a 10 ms period changes the
     # power by far less than 1e-6); 5-point Gauss-Legendre per period; power clamped
-    # at 0 W as the plant does (a driver does not regenerate, decision D-P4)
+    # at 0 W as the plant does (a driver does not regenerate, decision D-P4), and
+    # zero in the periods where the setpoint in force is 0: the coasting motor is not
+    # energised (decision D-P7)
     xg, wg = np.polynomial.legendre.leggauss(5)
     tau = 0.5 * (xg + 1.0)
     energy = 0.0
     for k in range(len(sp)):
+        if u[k] == 0.0:  # u[k] is the setpoint in force over [t_k, t_k+1)
+            continue
         nk = n_hand[k] + (n_hand[k + 1] - n_hand[k]) * tau
         pk = pt[k] + (pt[k + 1] - pt[k]) * tau
         w = np.maximum(np.asarray(pump_power(nk, pk, "A"), dtype=float), 0.0)
@@ -133,7 +137,8 @@ def test_pump_energy_equals_an_independent_integral_of_the_power_polynomial():
     e = p.energy()
     assert e["pump_A"] > 5.0 and e["pump_B"] == 0.0
     # the only approximations are the linear Pt between samples and the two quadratures
-    # (measured gap 9e-8); 1e-6 leaves a margin and still catches the errors that matter:
-    # speeds one sample late -1.0 %, speed held over each sample -0.5 %, Pt held at its
-    # start value -1.6 % (all measured on this run)
-    assert e["pump_A"] == pytest.approx(energy, rel=1e-6)
+    # (measured gap 2.1e-6 in all, at most 1.1e-6 relative per period); 1e-5 leaves a
+    # margin and still catches the errors that matter: speeds one sample late -1.0 %,
+    # speed held over each sample -0.5 %, Pt held at its start value -1.6 % (measured
+    # before D-P7), power counted while coasting +50 % and more
+    assert e["pump_A"] == pytest.approx(energy, rel=1e-5)

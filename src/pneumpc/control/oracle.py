@@ -162,7 +162,9 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
         E_v = (pc[0] + pc[1] + pc[2] + pc[3]) * Ts
         E_cv = (pc[0] + pc[1]) * Ts
         p_out_a = Pa if circuit == L.DPC else Pt
-        E_p = (_ppower(na, p_out_a, pumpA) + _ppower(nb, Pb, pumpB)) * Ts
+        # electrical power only while the driver energises the motor (u > 0, D-P7)
+        E_p = ((_ppower(na, p_out_a, pumpA) if u_a > 0.0 else 0.0)
+               + (_ppower(nb, Pb, pumpB) if u_b > 0.0 else 0.0)) * Ts
         # S_p hysteresis (VC), SPEC 5.2
         if circuit != L.DPC:
             if Pt < p.tank.on_below_Pa:

@@ -176,7 +176,10 @@ def _advance(x, out, m, circuit, mp, tab):  # pragma: no cover - compiled
     out[X_EV] = (out[X_PC] + out[X_PC + 1] + out[X_PC + 2] + out[X_PC + 3]) * Ts
     out[X_ECV] = (out[X_PC] + out[X_PC + 1]) * Ts
     pout_a = out[X_PA] if circuit == DPC else out[X_PT]
-    out[X_EP] = (pump_power_nb(na_new, pout_a, 0, mp) + pump_power_nb(nb_new, out[X_PB], 1, mp)) * Ts
+    # electrical power only while the driver energises the motor (u > 0, D-P7)
+    wa = pump_power_nb(na_new, pout_a, 0, mp) if ua_new > 0.0 else 0.0
+    wb = pump_power_nb(nb_new, out[X_PB], 1, mp) if ub_new > 0.0 else 0.0
+    out[X_EP] = (wa + wb) * Ts
     # VC: S_p hysteresis inside the prediction (SPEC 5.2)
     spn = sp
     if circuit != DPC:

@@ -176,7 +176,8 @@ def advance_np(X: np.ndarray, m: np.ndarray, circuit: int, mp: np.ndarray) -> np
     pwa, pwb = np.empty(S), np.empty(S)
     _pump_power_arr(na_new, pout_a, 0, mp, pwa)
     _pump_power_arr(nb_new, np.ascontiguousarray(out[:, X_PB]), 1, mp, pwb)
-    out[:, X_EP] = (pwa + pwb) * Ts
+    # electrical power only while the driver energises the motor (u > 0, D-P7)
+    out[:, X_EP] = (np.where(ua_new > 0.0, pwa, 0.0) + np.where(ub_new > 0.0, pwb, 0.0)) * Ts
     # VC: S_p hysteresis
     if circuit == DPC:
         out[:, X_SP] = sp

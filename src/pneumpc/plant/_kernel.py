@@ -169,7 +169,7 @@ def _carried(flow, T_from, T_to):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def derivatives(x, dx, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA, nB, gas, geom, valves,
+def derivatives(x, dx, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA, nB, drvA, drvB, gas, geom, valves,
                 pump_flow, pump_power, pump_bounds, fr_static, fr_pos, fr_neg,
                 opts, flows):  # pragma: no cover - compiled
     """Time derivative of the integrated state ``x[:N_INT]`` into ``dx``.
@@ -243,10 +243,12 @@ def derivatives(x, dx, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA, nB, gas, geom,
         qA = 0.0
     if dpc and Pb >= opts[O_STALL_B]:
         qB = 0.0
-    # a motor driver does not regenerate: electrical power is never negative
-    if wA < 0.0:
+    # a motor driver does not regenerate: electrical power is never negative; and a
+    # motor the driver does not energise (speed setpoint 0, coasting down) draws none
+    # (decision D-P7)
+    if wA < 0.0 or drvA == 0.0:
         wA = 0.0
-    if wB < 0.0:
+    if wB < 0.0 or drvB == 0.0:
         wB = 0.0
 
     # --- valve flows (SPEC 2.4); hA, hB, ht: enthalpy flows / T  [kg/s]
@@ -394,7 +396,8 @@ def _rk4(x, xo, t0, dt, stuck, vdir, lock, cv1, cv2, ev1, ev2, spd, interp, Ts,
 
     Motor speeds at the stage times: linear between n[k] (t = 0) and n[k+1]
     (t = Ts) when ``interp``, else held at n[k]; ``spd`` = (n_A[k],
-    n_A[k+1], n_B[k], n_B[k+1]). ``work`` (5, N_STATE) is scratch: the four
+    n_A[k+1], n_B[k], n_B[k+1], driven_A, driven_B), the last two 1.0 while the
+    motor's speed setpoint is > 0 in this period (D-P7). ``work`` (5, N_STATE) is scratch: the four
     stage slopes and the stage state. Entries past ``N_INT`` are copied
     unchanged.
     """
@@ -402,6 +405,8 @@ def _rk4(x, xo, t0, dt, stuck, vdir, lock, cv1, cv2, ev1, ev2, spd, interp, Ts,
     n1a = spd[1]
     n0b = spd[2]
     n1b = spd[3]
+    drvA = spd[4]
+    drvB = spd[5]
     k1 = work[0]
     k2 = work[1]
     k3 = work[2]
@@ -421,19 +426,19 @@ def _rk4(x, xo, t0, dt, stuck, vdir, lock, cv1, cv2, ev1, ev2, spd, interp, Ts,
     nB0 = n0b + (n1b - n0b) * fa0
     nBm = n0b + (n1b - n0b) * fam
     nB1 = n0b + (n1b - n0b) * fa1
-    derivatives(x, k1, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA0, nB0, gas, geom, valves,
+    derivatives(x, k1, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA0, nB0, drvA, drvB, gas, geom, valves,
                 pump_flow, pump_power, pump_bounds, fr_static, fr_pos, fr_neg, opts, fl)
     for i in range(N_INT):
         xs[i] = x[i] + 0.5 * dt * k1[i]
-    derivatives(xs, k2, stuck, vdir, lock, cv1, cv2, ev1, ev2, nAm, nBm, gas, geom, valves,
+    derivatives(xs, k2, stuck, vdir, lock, cv1, cv2, ev1, ev2, nAm, nBm, drvA, drvB, gas, geom, valves,
                 pump_flow, pump_power, pump_bounds, fr_static, fr_pos, fr_neg, opts, fl)
     for i in range(N_INT):
         xs[i] = x[i] + 0.5 * dt * k2[i]
-    derivatives(xs, k3, stuck, vdir, lock, cv1, cv2, ev1, ev2, nAm, nBm, gas, geom, valves,
+    derivatives(xs, k3, stuck, vdir, lock, cv1, cv2, ev1, ev2, nAm, nBm, drvA, drvB, gas, geom, valves,
                 pump_flow, pump_power, pump_bounds, fr_static, fr_pos, fr_neg, opts, fl)
     for i in range(N_INT):
         xs[i] = x[i] + dt * k3[i]
-    derivatives(xs, k4, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA1, nB1, gas, geom, valves,
+    derivatives(xs, k4, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA1, nB1, drvA, drvB, gas, geom, valves,
                 pump_flow, pump_power, pump_bounds, fr_static, fr_pos, fr_neg, opts, fl)
     for i in range(N_INT):
         xo[i] = x[i] + dt * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0
@@ -672,7 +677,7 @@ def advance_period(x, n_hist, u_hist, u_a, u_b, u_next_a, u_next_b, cv1, cv2, ev
 
     # 3. sub-steps
     work = np.empty((5, N_STATE))
-    spd = np.array([n0a, n1a, n0b, n1b])
+    spd = np.array([n0a, n1a, n0b, n1b, 1.0 if u_a > 0.0 else 0.0, 1.0 if u_b > 0.0 else 0.0])
     fl = np.empty(8)
     K = gas[G_K]
     R = gas[G_R]
