@@ -37,11 +37,17 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...]):
+def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
+             params_file: Path | None = None):
+    import dataclasses
+
     from pneumpc.experiments.config import apply_overrides, load_config_file, parse_set_options
     from pneumpc.experiments.registry import get_experiment
+    from pneumpc.params import load_params
 
     cfg = get_experiment(name)
+    if params_file is not None:  # model parameters, e.g. the params.toml of `pneumpc identify`
+        cfg = dataclasses.replace(cfg, params=load_params(params_file, base=cfg.params))
     if config_file is not None:
         cfg = load_config_file(cfg, config_file)
     if sets:
@@ -84,12 +90,15 @@ def _summary(m: dict[str, Any]) -> list[str]:
                    "n_patterns=3, metrics.settle_samples=20. Repeatable.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
               help="TOML file of settings (write one with --print-config); --set applies after it.")
+@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Model parameters as TOML (the params.toml of `pneumpc identify`, or "
+                   "`pneumpc params --export`); --config and --set apply after it.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--print-config", is_flag=True, help="Print the resolved configuration as TOML and exit.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | None, csv: bool,
-        force: bool, print_config: bool, quiet: bool) -> None:
+def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | None,
+        params_file: Path | None, csv: bool, force: bool, print_config: bool, quiet: bool) -> None:
     """Run experiment NAME (PTest1..6, VTest1..6, DPC-long, VC-long, PTest5-Nm5, ...; any case).
 
     Writes OUT/metrics.json, OUT/timeseries.parquet (time series written as the run goes, so an
@@ -99,7 +108,7 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     from pneumpc.errors import PneumpcInputError
     from pneumpc.experiments.config import config_to_toml
 
-    cfg = _resolve(name, config_file, sets)
+    cfg = _resolve(name, config_file, sets, params_file)
     if print_config:
         click.echo(config_to_toml(cfg), nl=False)
         return
