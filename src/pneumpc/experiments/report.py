@@ -473,6 +473,10 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
                                               "mean [ms]", "run wall time [s]"]))
         tables.append(t)
         doc.table(t)
+        doc.p("These are wall-clock times of each solve inside the simulation, measured while the "
+              "experiments ran in parallel on all cores beside the plant simulations, so the maxima "
+              "include pre-emption by the operating system. The real-time figures of SPEC 5.4 come "
+              "from `pneumpc bench --json` on an otherwise idle machine (docs/controllers.md).")
 
     # ---------------- figures
     doc.h(2, "Test figures")
