@@ -141,7 +141,9 @@ def simulate_closed_loop(
     plant : pneumpc.plant.Plant
         DPC or VC rig (simulated or real).
     controller : DVMPC3P, DVMPC3V or any object with ``reset()``,
-        ``step(meas, window, pump_on=...)``, ``window_length``, ``last_solve``.
+        ``step(meas, window, pump_on=...)``, ``window_length``, ``last_solve``
+        (optional: ``Ts`` [s], checked against the plant's, and
+        ``observe(meas, mode, pump_on)``, shown each VC pre-charge command).
     setpoint : callable or array_like
         ``yd(t)`` [m] with t [s] from the start of tracking (vectorised
         over a NumPy array), or ``yd`` sampled at Ts (the last value holds
@@ -163,6 +165,12 @@ def simulate_closed_loop(
     Returns
     -------
     ClosedLoopResult
+
+    Raises
+    ------
+    PneumpcConfigError
+        Neither or both of ``duration_s`` / ``n_steps``; a controller for the
+        other circuit; plant and controller with different ``Ts``.
     """
     from pneumpc.control.supervisor import TankSupervisor
 
@@ -183,6 +191,12 @@ def simulate_closed_loop(
             f"{type(controller).__name__} controls the {ctrl_circuit} circuit but the plant is "
             f"{circuit}; use DVMPC3P with DPCPlant and DVMPC3V with VCPlant"
         )
+    ctrl_Ts = getattr(controller, "Ts", None)
+    if ctrl_Ts is not None and not math.isclose(float(ctrl_Ts), Ts, rel_tol=1e-12, abs_tol=0.0):
+        raise PneumpcConfigError(
+            f"the controller samples at Ts = {float(ctrl_Ts):g} s but the plant at Ts = {Ts:g} s; "
+            f"build both from the same parameters (timing.Ts)"
+        )
     is_vc = circuit == "VC"
     if is_vc and supervisor is None:
         supervisor = TankSupervisor(plant.params.tank)
@@ -197,7 +211,11 @@ def simulate_closed_loop(
 
     init_time, init_energy = 0.0, 0.0
     if is_vc:
-        pre = supervisor.precharge(plant, meas)
+        # the controller sees the pre-charge commands (M1, pump on): its ARX input and
+        # speed histories and the pump switch it predicts as committed over the first d
+        # samples then match the plant's delay line (D-C2)
+        observe = getattr(controller, "observe", None)
+        pre = supervisor.precharge(plant, meas, on_command=observe)
         meas = pre.measurement
         init_time, init_energy = pre.time_s, pre.energy_J
         supervisor.reset(False)

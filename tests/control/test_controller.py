@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pneumpc.control import DVMPC3P, DVMPC3V, DVMPCConfig, TankSupervisor, preset
+from pneumpc.control import DVMPC3P, DVMPC3V, DVMPCConfig, TankSupervisor, layout as L, preset
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
 from pneumpc.plant.base import Measurement
@@ -80,6 +80,7 @@ def test_bad_measurement_falls_back_to_m1(field, value, why):
     mode = c.step(_meas(**{field: value}), np.full(c.window_length, 0.08))
     assert mode == 1
     assert why in c.last_solve.fallback
+    assert c._cmd[-1] == 0                      # M1 recorded as commanded (D-C8)
     # the next good sample solves normally again
     c.step(_meas(), np.full(c.window_length, 0.08))
     assert c.last_solve.fallback == ""
@@ -96,7 +97,7 @@ def test_nan_setpoint_window_falls_back_and_short_window_raises():
     w = np.full(c.window_length, 0.08)
     w[-1] = math.nan
     assert c.step(_meas(), w) == 1 and "setpoint" in c.last_solve.fallback
-    with pytest.raises(PneumpcInputError, match="needs 12"):
+    with pytest.raises(PneumpcInputError, match="needs exactly 12"):
         c.step(_meas(), w[:5])
 
 
@@ -154,10 +155,7 @@ def test_supervisor_hysteresis():
 def test_sensor_lag_compensation_flag():
     with pytest.raises(PneumpcConfigError, match="sensor_lag_compensation"):
         DVMPCConfig(sensor_lag_compensation=1)
-    c = DVMPC3V(preset("VTest6", sensor_lag_compensation=True))
-    c.step(_meas(pa=1.5e5), np.full(c.window_length, 0.05))
-    c.step(_meas(pa=1.6e5), np.full(c.window_length, 0.05))
-    assert c.last_solve.fallback == ""
+    # the inversion arithmetic: test_sensor_lag_inversion_arithmetic
 
 
 class _Spy:
@@ -185,3 +183,136 @@ def test_horizon_alignment_with_and_without_delay(params, d):
     prob = spy.prob
     assert prob.committed.tolist() == commanded[len(commanded) - 1 - d:len(commanded) - 1]
     np.testing.assert_array_equal(prob.yd, window[d + 1:d + 1 + c.config.Np])
+
+
+# ------------------------------------------------------------------ bad input (clear errors)
+def test_numpy_numbers_accepted_as_config_values():
+    c = DVMPCConfig(Nm=np.int64(3), Ndelta=np.int32(2), Np=np.int64(6), w_bi=np.float32(0.5),
+                    w_v=np.float64(1e-4), delay=np.int64(2))
+    assert (c.Nm, c.Ndelta, c.Np, c.delay) == (3, 2, 6, 2)
+    assert type(c.Nm) is int and type(c.w_bi) is float and c.w_bi == 0.5
+    assert preset("PTest5", Nm=np.int64(5), Ndelta=np.int64(3)).Np == 15
+    with pytest.raises(PneumpcConfigError, match="Nm"):
+        DVMPCConfig(Nm=3.0)
+    with pytest.raises(PneumpcConfigError, match="Nm"):
+        DVMPCConfig(Nm=np.bool_(True))
+
+
+@pytest.mark.parametrize("key", ["w_bi", "w_i", "w_v", "w_p", "w_cv"])
+def test_weights_above_the_cap_rejected(key):
+    DVMPCConfig(**{key: 1e100})
+    with pytest.raises(PneumpcConfigError, match=f"{key} = 1e.*largest accepted weight 1e\\+100.*overflow"):
+        DVMPCConfig(**{key: 1e308})
+
+
+def test_solver_must_be_a_name():
+    with pytest.raises(PneumpcConfigError, match=r"solver = \['bnb'\] is unknown.*'bnb', 'exhaustive', 'oracle'"):
+        DVMPCConfig(solver=["bnb"])
+
+
+def test_params_must_be_system_params():
+    with pytest.raises(PneumpcConfigError, match="params must be a pneumpc.params.SystemParams.*dict"):
+        DVMPC3P(preset("PTest4"), {})
+
+
+@pytest.mark.parametrize("window,match", [
+    (["a"] * 12, "could not read it as numbers"),
+    ("0.05", "has 1 values"),
+    (np.full(11, 0.05), "has 11 values; DVMPC3P needs exactly 12"),
+    (np.full(13, 0.05), "has 13 values; DVMPC3P needs exactly 12"),
+    (None, "has 1 values"),
+])
+def test_bad_setpoint_window_raises(window, match):
+    c = DVMPC3P(preset("PTest4"))
+    with pytest.raises(PneumpcInputError, match=match):
+        c.step(_meas(), window)
+
+
+@pytest.mark.parametrize("meas", [None, object(), {"y": 0.05}])
+def test_missing_measurement_falls_back_to_m1(meas):
+    """D-C8 and docs: step() never raises for bad data; no measurement is bad data."""
+    c = DVMPC3V(preset("VTest6"))
+    assert c.step(meas, np.full(c.window_length, 0.08)) == 1
+    assert "bad measurement" in c.last_solve.fallback and "has no" in c.last_solve.fallback
+    assert c._cmd[-1] == 0
+    c.step(_meas(), np.full(c.window_length, 0.08))
+    assert c.last_solve.fallback == ""
+
+
+# ------------------------------------------------------------------ the state at t_k
+def _spied(ctrl):
+    spy = _Spy(ctrl.solver)
+    ctrl.solver = spy
+    return spy
+
+
+def test_velocity_after_a_rejected_sample_spans_the_elapsed_time():
+    """y = 50, 51, NaN, 53 mm: the difference 53 - 51 mm spans 2 Ts, so v = 0.10 m/s
+    (it used to be divided by one Ts: 0.20 m/s)."""
+    c = DVMPC3P(preset("PTest4"))
+    spy = _spied(c)
+    w = np.full(c.window_length, 0.05)
+    c.step(_meas(y=0.050), w)
+    c.step(_meas(y=0.051), w)
+    assert spy.prob.x0[L.X_V] == pytest.approx((0.051 - 0.050) / 0.01, rel=1e-12)
+    assert c.step(_meas(y=math.nan), w) == 1
+    c.step(_meas(y=0.053), w)
+    assert spy.prob.x0[L.X_V] == pytest.approx((0.053 - 0.051) / (2 * 0.01), rel=1e-12)
+    c.step(_meas(y=0.054), w)
+    assert spy.prob.x0[L.X_V] == pytest.approx((0.054 - 0.053) / 0.01, rel=1e-12)
+
+
+def test_measured_position_beyond_a_stop_is_clamped():
+    """D-C3: y = -9 mm is plausible (within the 10 mm margin) but the prediction starts
+    at the stop, y = 0, with no velocity into it; V_a = V_a0 > 0, and one M4 step
+    (exhaust A) from 150 kPa gives Pa ~ 70 kPa (it used to give V_a ~ 0.9e-6 m^3 and
+    Pa = -281 kPa). 70 kPa is below atmosphere: explicit Euler at Ts = 10 ms on the
+    5 cm^3 dead volume overshoots (SPEC-conformant, docs/controllers.md section 6)."""
+    from pneumpc.control.predict_nb import advance_nb
+
+    c = DVMPC3P(preset("PTest4"))
+    spy = _spied(c)
+    w = np.full(c.window_length, 0.0)
+    c.step(_meas(y=0.001, pa=1.5e5), w)
+    c.step(_meas(y=-0.009, pa=1.5e5), w)
+    x0 = spy.prob.x0
+    assert c.last_solve.fallback == ""
+    assert x0[L.X_Y] == 0.0 and x0[L.X_V] == 0.0
+    out = np.empty(L.X_SIZE)
+    advance_nb(x0, out, 3, L.DPC, c.mp, L.MODE_TABLE)
+    assert out[L.X_PA] == pytest.approx(69968.7, abs=1.0)
+    c.step(_meas(y=0.121), w)                 # beyond the far stop: clamped to y_max
+    assert spy.prob.x0[L.X_Y] == 0.12
+
+
+def test_sensor_lag_inversion_arithmetic():
+    """D-C10 by hand: a = exp(-2 pi 5 Hz 0.01 s) = 0.7304026910486456;
+    p = (160000 - a 150000) / (1 - a) = 150000 + 10000 / 0.2695973089513544
+    = 187092.36 Pa (chamber A); chamber B unchanged at 150 kPa stays 150 kPa; the tank
+    (VC) 200 -> 190 kPa gives 200000 - 10000 / 0.26959730895 = 162907.64 Pa."""
+    c = DVMPC3V(preset("VTest6", sensor_lag_compensation=True))
+    spy = _spied(c)
+    c.step(_meas(pa=1.5e5, pt=2.0e5), np.full(c.window_length, 0.05))
+    assert spy.prob.x0[L.X_PA] == 1.5e5                      # first sample: nothing to invert
+    c.step(_meas(pa=1.6e5, pt=1.9e5), np.full(c.window_length, 0.05))
+    x0 = spy.prob.x0
+    assert c.last_solve.fallback == ""
+    assert x0[L.X_PA] == pytest.approx(187092.36, abs=0.01)
+    assert x0[L.X_PB] == pytest.approx(150000.0, rel=1e-12)
+    assert x0[L.X_PT] == pytest.approx(162907.64, abs=0.01)
+
+
+def test_observe_records_external_commands():
+    """observe() (used for the VC pre-charge) updates the memory as step() would have
+    had it chosen that mode: commanded history, pump switch, ARX input history."""
+    c = DVMPC3V(preset("VTest6"))
+    for _ in range(3):
+        c.observe(_meas(n_a=4300.0), 1, True)
+    assert list(c._cmd)[-3:] == [0, 0, 0] and list(c._pump)[-3:] == [1.0, 1.0, 1.0]
+    # the first pump-on command (t_0) is in force from t_2 (d = 2): after three samples
+    # only [t_2, t_3] had the pump on, ARX input index -1
+    assert c._ua[:3].tolist() == [4300.0, 0.0, 0.0]
+    assert c._committed_sp(0.0).tolist() == [1.0, 1.0, 0.0]
+    assert c.last_solve.fallback == "" and c.last_solve.nodes == 0
+    with pytest.raises(PneumpcInputError, match="mode"):
+        c.observe(_meas(), 6)

@@ -117,3 +117,31 @@ def test_bnb_visits_fewer_nodes_than_enumeration():
     nodes = [BNB.solve(random_problem(rng, L.DPC, 5, 3)).nodes for _ in range(10)]
     full = sum(5 ** k for k in range(1, 6))      # every node of the move tree
     assert np.mean(nodes) < 0.5 * full
+
+
+def test_bnb_exact_when_some_candidates_cost_inf():
+    """Reviewer's counterexample (/tmp/rev/nan.py): DPC, Nm = 3, Ndelta = 2, d = 0,
+    w_p = 1e308, coil powers 0. Every candidate that runs a pump overflows to a +inf
+    cost; the bound of such a node used to be ``inf - inf = NaN``, which broke the
+    cheapest-first sort and the early exit, so bnb returned [0 3 3] (0.027776) instead
+    of the exhaustive optimum [3 3 3] (0.026936). Replays the script's random draws
+    (seed 5) up to its first mismatch, problem 210."""
+    rng = np.random.default_rng(5)
+    for _ in range(211):
+        circuit = int(rng.integers(0, 2))
+        nm, nd = 3, int(rng.integers(1, 3))
+        prob = random_problem(rng, circuit, nm, nd, d=0)
+        wE = np.zeros(3)
+        wE[rng.integers(0, 3)] = rng.choice([1e308, 1e306])
+        x0 = prob.x0.copy()
+        x0[L.X_PC:L.X_PC + 4] = 0.0
+        prob = dataclasses.replace(prob, wE=wE, x0=x0)
+    assert (circuit, nd, wE[1]) == (L.DPC, 2, 1e308)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ref_seq, ref_cost, _ = _reference(prob)
+        e = EXH.solve(prob)
+    b = BNB.solve(prob)
+    assert list(ref_seq) == [3, 3, 3] and ref_cost == pytest.approx(0.02693580861899216, rel=1e-12)
+    assert list(e.seq) == list(ref_seq)
+    assert list(b.seq) == list(ref_seq)
+    assert b.cost == ref_cost

@@ -4,14 +4,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
+
+import numpy as np
 
 from pneumpc.errors import PneumpcConfigError
 
 __all__ = ["DVMPCConfig", "PTESTS", "VTESTS", "preset"]
 
 _SOLVER_NAMES = ("bnb", "exhaustive", "oracle")
+#: largest accepted weight: every stage cost and every partial sum over a horizon must stay
+#: far from float overflow (1.8e308) -- a weight near it turns finite energies into +inf
+#: costs and erases the ordering the solvers compare (D-C7)
+W_MAX = 1e100
+
+
+def _is_int(v: Any) -> bool:
+    """An integer (Python or NumPy), not a bool."""
+    return isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -70,25 +82,36 @@ class DVMPCConfig:
 
         for name in ("Nm", "Ndelta"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            if not _is_int(v) or v < 1:
                 raise PneumpcConfigError(f"{name} = {v!r} must be an integer >= 1")
+            object.__setattr__(self, name, int(v))
         if self.Np is None:
             object.__setattr__(self, "Np", self.Nm * self.Ndelta)
-        elif isinstance(self.Np, bool) or not isinstance(self.Np, int) or self.Np != self.Nm * self.Ndelta:
+        elif not _is_int(self.Np) or self.Np != self.Nm * self.Ndelta:
             raise PneumpcConfigError(
-                f"Nm * Ndelta must equal Np; got Nm={self.Nm}, Ndelta={self.Ndelta}, Np={self.Np}"
+                f"Nm * Ndelta must equal Np; got Nm={self.Nm}, Ndelta={self.Ndelta}, Np={self.Np!r}"
             )
+        else:
+            object.__setattr__(self, "Np", int(self.Np))
         for name in ("w_bi", "w_i", "w_v", "w_p", "w_cv"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if (isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real)
+                    or not math.isfinite(v) or v < 0):
                 raise PneumpcConfigError(
                     f"{name} = {v!r} must be a finite number >= 0 (every stage cost must be "
                     f"non-negative, SPEC 5.3)"
                 )
+            if float(v) > W_MAX:
+                raise PneumpcConfigError(
+                    f"{name} = {v!r} is above the largest accepted weight {W_MAX:g}: a weight "
+                    f"that large makes finite energies overflow to +inf costs, so candidates "
+                    f"could no longer be compared (rescale all weights instead)"
+                )
             object.__setattr__(self, name, float(v))
-        if self.solver not in SOLVERS:
+        if not isinstance(self.solver, str) or self.solver not in SOLVERS:
             raise PneumpcConfigError(
-                f"solver = {self.solver!r} is unknown; choose one of {', '.join(_SOLVER_NAMES)}"
+                f"solver = {self.solver!r} is unknown; give one of the strings "
+                f"{', '.join(map(repr, _SOLVER_NAMES))}"
             )
         cap = SOLVERS[self.solver].max_nm
         if self.Nm > cap:
@@ -99,13 +122,15 @@ class DVMPCConfig:
                 f"the {self.solver!r} solver's time/memory budget (Nm <= {cap}, "
                 f"{5 ** cap} sequences); {hint}"
             )
+        if isinstance(self.sensor_lag_compensation, np.bool_):
+            object.__setattr__(self, "sensor_lag_compensation", bool(self.sensor_lag_compensation))
         if not isinstance(self.sensor_lag_compensation, bool):
             raise PneumpcConfigError(
                 f"sensor_lag_compensation = {self.sensor_lag_compensation!r} must be True or False")
-        if self.delay is not None and (
-            isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0
-        ):
-            raise PneumpcConfigError(f"delay = {self.delay!r} must be None or an integer >= 0")
+        if self.delay is not None:
+            if not _is_int(self.delay) or self.delay < 0:
+                raise PneumpcConfigError(f"delay = {self.delay!r} must be None or an integer >= 0")
+            object.__setattr__(self, "delay", int(self.delay))
 
     def replace(self, **changes: Any) -> "DVMPCConfig":
         """A copy with ``changes`` applied (validated again; Np re-derived unless given)."""

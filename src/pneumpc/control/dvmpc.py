@@ -11,6 +11,7 @@ sequences over the next Np steps, and returns the first mode.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -86,6 +87,11 @@ class DVMPCController:
     def __init__(self, config: DVMPCConfig, params: SystemParams = DEFAULT_PARAMS) -> None:
         if not isinstance(config, DVMPCConfig):
             raise PneumpcConfigError(f"config must be a DVMPCConfig, got {type(config).__name__}")
+        if not isinstance(params, SystemParams):
+            raise PneumpcConfigError(
+                f"params must be a pneumpc.params.SystemParams (e.g. DEFAULT_PARAMS or "
+                f"with_overrides(DEFAULT_PARAMS, {{...}})), got {type(params).__name__}"
+            )
         foreign = [w for w in ("w_bi", "w_i", "w_p", "w_cv") if w not in self._weights
                    and getattr(config, w) != 0.0]
         if foreign:
@@ -123,6 +129,7 @@ class DVMPCController:
         self._cmd: deque[int] = deque([0] * hist, maxlen=hist)      # mode indices, oldest first
         self._pump: deque[float] = deque([0.0] * hist, maxlen=hist)  # VC pump commands
         self._y_prev = math.nan
+        self._y_gap = 1               # samples since the last valid y (= _y_prev)
         self._na = np.zeros(L.NA_MAX)
         self._nb = np.zeros(L.NA_MAX)
         self._acc_prev = 0.0
@@ -150,19 +157,22 @@ class DVMPCController:
         Returns
         -------
         int
-            Mode 1..5. Bad measurements or no finite cost give M1, with the
-            reason in :attr:`last_solve` ``.fallback``; no exception.
+            Mode 1..5. Bad measurements (including ``meas=None`` or a
+            measurement without the fields of :class:`Measurement`) or no
+            finite cost give M1, with the reason in :attr:`last_solve`
+            ``.fallback``; no exception.
+
+        Raises
+        ------
+        PneumpcInputError
+            If ``setpoint_window`` is not numeric or does not have exactly
+            :attr:`window_length` values (a programming error, not bad data).
         """
         t0 = time.perf_counter()
-        win = np.asarray(setpoint_window, dtype=np.float64).reshape(-1)
-        if win.size < self.window_length:
-            raise PneumpcInputError(
-                f"setpoint_window has {win.size} values; {type(self).__name__} needs "
-                f"{self.window_length} (yd at t_k + j Ts, j = 0..d+Np = 0..{self.window_length - 1})"
-            )
+        win = self._window(setpoint_window)
         sp = 1.0 if (pump_on and self._circuit_code == L.VC) else 0.0
         reason = self._check(meas)
-        if not reason and not np.all(np.isfinite(win[: self.window_length])):
+        if not reason and not np.all(np.isfinite(win)):
             reason = "setpoint window has non-finite values"
         x0 = None
         solve_ms, nodes, cost = 0.0, 0, math.nan
@@ -198,24 +208,62 @@ class DVMPCController:
         )
         return mode_idx + 1
 
+    def observe(self, meas: Measurement, mode: int, pump_on: bool = False) -> None:
+        """Record a sample at which ``mode`` (1..5) and ``pump_on`` were commanded by
+        someone else (e.g. the VC tank pre-charge, M1 with the pump on).
+
+        Updates the controller's memory exactly as :meth:`step` would have had it
+        chosen ``mode``: the commanded history (hence the modes and pump switch it
+        predicts as committed over the next ``d`` samples), the ARX input and speed
+        histories, the coil-power estimate, previous position and acceleration.
+        Nothing is solved; :attr:`last_solve` is unchanged.
+        """
+        if _is_int(mode) and 1 <= int(mode) <= 5:
+            mode_idx = int(mode) - 1
+        else:
+            raise PneumpcInputError(f"mode = {mode!r} must be an integer 1..5")
+        sp = 1.0 if (pump_on and self._circuit_code == L.VC) else 0.0
+        x0 = None if self._check(meas) else self._state(meas, sp)
+        self._remember(meas, x0, mode_idx, sp, None)
+
     def warmup(self) -> None:
         """Compile (or load from cache) and run the solver once; state is unchanged."""
         saved = (self._cmd.copy(), self._pump.copy(), self._y_prev, self._na.copy(),
                  self._nb.copy(), self._acc_prev, self._coil.copy(), self._prev_seq.copy(),
-                 self.last_solve, self._ua.copy(), self._ub.copy(), self._p_prev.copy())
+                 self.last_solve, self._ua.copy(), self._ub.copy(), self._p_prev.copy(),
+                 self._y_gap)
         p = self.params
         meas = Measurement(t=0.0, y=0.5 * (p.geometry.y_min + p.geometry.y_max),
                            pa=1.5e5, pb=1.5e5, pt=1.8e5 if self._circuit_code == L.VC else math.nan,
                            n_a=0.0, n_b=0.0)
         self.step(meas, np.full(self.window_length, meas.y + 0.01), pump_on=True)
         (self._cmd, self._pump, self._y_prev, self._na, self._nb, self._acc_prev, self._coil,
-         self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev) = saved
+         self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev, self._y_gap) = saved
 
     # ------------------------------------------------------------ internals
     def _abs_weights(self, i: np.ndarray, Np: int) -> np.ndarray:
         raise NotImplementedError
 
+    def _window(self, setpoint_window: object) -> np.ndarray:
+        try:
+            win = np.asarray(setpoint_window, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise PneumpcInputError(
+                f"setpoint_window must be {self.window_length} numbers yd(t_k + j Ts) [m]; "
+                f"could not read it as numbers ({exc})"
+            ) from None
+        if win.size != self.window_length:
+            raise PneumpcInputError(
+                f"setpoint_window has {win.size} values; {type(self).__name__} needs exactly "
+                f"{self.window_length} (yd at t_k + j Ts, j = 0..d+Np = 0..{self.window_length - 1})"
+            )
+        return win
+
     def _check(self, meas: Measurement) -> str:
+        missing = [f for f in ("y", "pa", "pb", "pt", "n_a", "n_b") if not hasattr(meas, f)]
+        if missing:
+            return (f"bad measurement: {type(meas).__name__} {meas!r:.40} has no "
+                    f"{', '.join(missing)}")
         g = self.params.geometry
         checks = [("y", meas.y, g.y_min - _Y_MARGIN_M, g.y_max + _Y_MARGIN_M),
                   ("pa", meas.pa, *_P_RANGE_PA), ("pb", meas.pb, *_P_RANGE_PA),
@@ -233,6 +281,10 @@ class DVMPCController:
             if not lo <= v <= hi:
                 return f"bad measurement: {name}={v:g} outside the plausible range [{lo:g}, {hi:g}]"
         return ""
+
+    def _clamp_y(self, y: float) -> float:
+        g = self.params.geometry
+        return min(max(y, g.y_min), g.y_max)
 
     def _committed_sp(self, sp: float) -> np.ndarray:
         """VC pump switch in force at indices 0..d: commanded at t_{k-d}..t_{k-1}, then now."""
@@ -252,9 +304,17 @@ class DVMPCController:
             x[L.X_PB] = (meas.pb - a * self._p_prev[1]) / (1.0 - a)
             if self._circuit_code == L.VC and math.isfinite(self._p_prev[2]):
                 x[L.X_PT] = (meas.pt - a * self._p_prev[2]) / (1.0 - a)
-        x[L.X_Y] = meas.y
-        # velocity by backward difference (0 at the first sample)
-        x[L.X_V] = 0.0 if math.isnan(self._y_prev) else (meas.y - self._y_prev) / self.Ts
+        # position clamped into the stops (D-C3): a reading a few mm beyond them (sensor
+        # offset, tolerated by _check) would otherwise give negative chamber volumes
+        y = self._clamp_y(float(meas.y))
+        x[L.X_Y] = y
+        # velocity by backward difference (0 at the first sample), over the time since the
+        # last valid position: after a rejected sample that is 2 Ts, not Ts (D-C8)
+        v = 0.0 if math.isnan(self._y_prev) else (y - self._y_prev) / (self._y_gap * self.Ts)
+        g = self.params.geometry
+        if (y <= g.y_min and v < 0.0) or (y >= g.y_max and v > 0.0):
+            v = 0.0                                   # no velocity into a stop (D-C3)
+        x[L.X_V] = v
         x[L.X_ACCP] = self._acc_prev
         x[L.X_SP] = self._committed_sp(sp)[0]
         x[L.X_PC:L.X_PC + 4] = self._coil
@@ -285,11 +345,12 @@ class DVMPCController:
             self._ub[0] = 0.0
         self._cmd.append(mode_idx)
         self._pump.append(sp)
-        self._p_prev = np.array([getattr(meas, "pa", math.nan), getattr(meas, "pb", math.nan),
-                                 getattr(meas, "pt", math.nan)], dtype=np.float64)
+        self._p_prev = np.array([_num(getattr(meas, f, math.nan)) for f in ("pa", "pb", "pt")],
+                                dtype=np.float64)
         if x0 is not None:
             self._acc_prev = float(x0[L.X_ACC])
-            self._y_prev = float(meas.y)
+            self._y_prev = float(x0[L.X_Y])
+            self._y_gap = 1
             self._na = np.concatenate([[meas.n_a], self._na[:-1]])
             self._nb = np.concatenate([[meas.n_b], self._nb[:-1]])
         else:
@@ -297,11 +358,24 @@ class DVMPCController:
             for name, arr in (("n_a", "_na"), ("n_b", "_nb")):
                 v = getattr(meas, name, math.nan)
                 h = getattr(self, arr)
-                setattr(self, arr, np.concatenate([[v if _finite(v) else h[0]], h[:-1]]))
-            if _finite(getattr(meas, "y", math.nan)):
-                self._y_prev = float(meas.y)
+                setattr(self, arr, np.concatenate([[float(v) if _finite(v) else h[0]], h[:-1]]))
+            y = getattr(meas, "y", math.nan)
+            if _finite(y) and abs(float(y) - self._clamp_y(float(y))) <= _Y_MARGIN_M:
+                self._y_prev = self._clamp_y(float(y))
+                self._y_gap = 1
+            else:
+                self._y_gap += 1
         if seq is not None:
             self._prev_seq = np.asarray(seq, dtype=np.int64).copy()
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
+
+
+def _num(v: object) -> float:
+    """``float(v)`` if that is finite, else NaN."""
+    return float(v) if _finite(v) else math.nan  # type: ignore[arg-type]
 
 
 def _finite(v: object) -> bool:

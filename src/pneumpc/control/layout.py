@@ -115,8 +115,3 @@ def model_array(params: SystemParams) -> np.ndarray:
     mp[M_FRN:M_FRN + 6] = pk.fr_neg
     mp.setflags(write=False)
     return mp
-
-
-def valve_slot(v: int, col: int) -> int:
-    """Slot of valve ``v`` (0..3: CV1, CV2, EV1, EV2), column ``col`` (0..3) in ``mp``."""
-    return M_VALVE + 4 * v + col

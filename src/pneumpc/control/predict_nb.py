@@ -367,7 +367,10 @@ def bnb_solve_nb(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit,
                 st[depth, mo, :] = a
                 cc[depth, mo] = cost
                 rem = (nm - 1 - depth) * ndelta
-                if rem == 0:
+                if rem == 0 or not math.isfinite(cost):
+                    # a non-finite partial cost (a +inf stage) is its own bound: the
+                    # margins below would give inf - inf = NaN, which breaks the sort
+                    # and the early exit (every completion costs +inf anyway)
                     cb[depth, mo] = cost
                 else:
                     pc4 = a[X_PC] + a[X_PC + 1] + a[X_PC + 2] + a[X_PC + 3]

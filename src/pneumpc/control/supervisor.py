@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 from pneumpc.errors import SimulationError
 from pneumpc.params import DEFAULT_PARAMS, TankSupervisor as TankSupervisorParams
@@ -70,9 +71,16 @@ class TankSupervisor:
                 self.pump_on = False
         return self.pump_on
 
-    def precharge(self, plant: Plant, meas: Measurement) -> PrechargeResult:
+    def precharge(self, plant: Plant, meas: Measurement,
+                  on_command: Callable[[Measurement, int, bool], None] | None = None
+                  ) -> PrechargeResult:
         """Step ``plant`` with M1 and the pump on until the measured tank
         pressure reaches ``precharge_Pa`` (SPEC 1: before tracking starts).
+
+        ``on_command(meas, mode, pump_on)``, if given, is called at every sample
+        with the measurement and the command applied then (``1, True``), e.g.
+        :meth:`DVMPCController.observe`, so a controller's memory of the applied
+        inputs matches what is in the plant's delay line when tracking starts.
 
         Raises
         ------
@@ -92,6 +100,8 @@ class TankSupervisor:
                     f"the pump parameters or raise max_precharge_s",
                     last_good_state=meas,
                 )
+            if on_command is not None:
+                on_command(meas, 1, True)
             meas = plant.step(1, True)
             steps += 1
         self.pump_on = False
