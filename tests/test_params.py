@@ -14,6 +14,7 @@ from pneumpc.params import (
     Geometry,
     SystemParams,
     ValveParams,
+    ValveSet,
     field_info,
     load_params,
     params_from_dict,
@@ -222,3 +223,36 @@ def test_field_info_unit_and_source_for_every_leaf():
     assert by_key["geometry.M"]["source"] == "assumed"
     assert by_key["valves.CV1.c_choked"]["source"] == "given"
     assert isinstance(SystemParams(), SystemParams)
+
+
+# --- cross-section and physical-plausibility rules (review findings) -------------
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ({"tank.precharge_Pa": 900e3}, "precharge_Pa"),   # above pump A's 530 kPa stall
+        ({"tank.precharge_Pa": 60e3}, "precharge_Pa"),    # below atmosphere: nothing to charge
+        ({"tank.on_below_Pa": 90e3, "tank.off_at_Pa": 95e3}, "on_below_Pa"),
+        ({"tank.off_at_Pa": 600e3}, "off_at_Pa"),         # the pump could never reach it
+        ({"pumps.A.n_min": -500.0}, "n_min"),             # 0 RPM would then pump air
+        ({"pumps.A.arx.a": [1.0]}, "a"),                  # pole at z = 1: no steady state
+        ({"pumps.B.arx.a": [2.0, 0.5]}, "a"),             # unstable motor model
+        ({"friction.static": [0.0, 0.0, -1.0]}, "static"),  # negative breakaway force
+    ],
+)
+def test_physically_impossible_combinations_are_rejected(override, key):
+    with pytest.raises(PneumpcConfigError) as err:
+        with_overrides(DEFAULT_PARAMS, override)
+    assert key in str(err.value)
+
+
+def test_sections_must_have_their_types():
+    with pytest.raises(PneumpcConfigError, match="gas"):
+        SystemParams(gas=3)
+    with pytest.raises(PneumpcConfigError, match="CV1"):
+        SystemParams(valves=ValveSet(CV1="x"))
+
+
+def test_saving_to_an_unwritable_path_is_a_config_error(tmp_path):
+    with pytest.raises(PneumpcConfigError, match="cannot write"):
+        save_params(DEFAULT_PARAMS, tmp_path / "missing" / "p.toml")

@@ -250,6 +250,14 @@ class ARXParams:
             _fail(self, "b", self.b, "at least one input coefficient is needed")
         if isinstance(self.delay, bool) or not isinstance(self.delay, int) or self.delay < 0:
             _fail(self, "delay", self.delay, "it must be an integer >= 0")
+        # poles: roots of z^na - a1 z^(na-1) - ... - a_na; a motor model must be stable
+        import numpy as np
+
+        poles = np.roots(np.concatenate([[1.0], -np.asarray(self.a, dtype=float)]))
+        if poles.size and float(np.max(np.abs(poles))) >= 1.0:
+            _fail(self, "a", list(self.a),
+                  f"the ARX model must be stable (all poles inside the unit circle); "
+                  f"its largest pole magnitude is {float(np.max(np.abs(poles))):.4g}")
 
     @property
     def dc_gain(self) -> float:
@@ -290,7 +298,7 @@ class PumpParams:
         _coeffs(self, "flow_coeffs", 9)
         _coeffs(self, "power_coeffs", 9)
         _positive(self, "speed_setpoint_rpm", "stall_pressure", "P_min")
-        _nonneg(self, "p_min")
+        _nonneg(self, "p_min", "n_min")
         for lo, hi in (("n_min", "n_max"), ("P_min", "P_max"), ("p_min", "p_max")):
             if _finite(self, hi) <= _finite(self, lo):
                 _fail(self, hi, getattr(self, hi), f"it must be > {lo} = {getattr(self, lo)}")
@@ -380,6 +388,12 @@ class TankSupervisor:
             _fail(self, "off_at_Pa", self.off_at_Pa, f"it must be > on_below_Pa = {self.on_below_Pa}")
 
 
+_SECTION_TYPES: dict[str, type] = {
+    "gas": Gas, "geometry": Geometry, "valves": ValveSet, "pumps": PumpSet,
+    "friction": FrictionParams, "timing": Timing, "tank": TankSupervisor,
+}
+
+
 @dataclass(frozen=True)
 class SystemParams:
     """Every parameter of SPEC 2 (and the timing of SPEC 3), grouped by section."""
@@ -391,6 +405,38 @@ class SystemParams:
     friction: FrictionParams = _sub(FrictionParams, "friction fits")
     timing: Timing = _sub(Timing, "sampling and delays")
     tank: TankSupervisor = _sub(TankSupervisor, "VC tank supervisor")
+
+    def __post_init__(self) -> None:
+        for name, expected in _SECTION_TYPES.items():
+            v = getattr(self, name)
+            if not isinstance(v, expected):
+                _fail(self, name, v, f"it must be a {expected.__name__} object")
+        for name in ("CV1", "CV2", "EV1", "EV2"):
+            if not isinstance(getattr(self.valves, name), ValveParams):
+                _fail(self.valves, name, getattr(self.valves, name), "it must be a ValveParams object")
+        for name in ("A", "B"):
+            if not isinstance(getattr(self.pumps, name), PumpParams):
+                _fail(self.pumps, name, getattr(self.pumps, name), "it must be a PumpParams object")
+        # cross-section rules: the tank supervisor works between atmosphere and the
+        # pump's stall pressure (SPEC 1, 2.6)
+        p_atm, stall = self.gas.P_atm, self.pumps.A.stall_pressure
+        t = self.tank
+        if t.on_below_Pa <= p_atm:
+            _fail(t, "on_below_Pa", t.on_below_Pa, f"it must be above atmosphere, gas.P_atm = {p_atm}")
+        if not p_atm < t.precharge_Pa < stall:
+            _fail(t, "precharge_Pa", t.precharge_Pa,
+                  f"it must lie between gas.P_atm = {p_atm} and pump A's stall pressure "
+                  f"pumps.A.stall_pressure = {stall}, or the pre-charge cannot finish")
+        if t.off_at_Pa >= stall:
+            _fail(t, "off_at_Pa", t.off_at_Pa,
+                  f"it must be below pump A's stall pressure pumps.A.stall_pressure = {stall}")
+        # static friction is a breakaway force magnitude: never negative on the travel
+        c = self.friction.static
+        g = self.geometry
+        for y in (g.y_min + (g.y_max - g.y_min) * i / 100.0 for i in range(101)):
+            if c[0] * y * y + c[1] * y + c[2] < 0.0:
+                _fail(self.friction, "static", list(c),
+                      f"F_s(y) must be >= 0 over [y_min, y_max]; it is negative at y = {y:.4g} m")
 
 
 DEFAULT_PARAMS = SystemParams()
@@ -480,7 +526,13 @@ def load_params(path: str | Path, base: SystemParams | None = None) -> SystemPar
 
 def save_params(params: SystemParams, path: str | Path) -> None:
     """Write all parameters to a TOML file that :func:`load_params` reads back unchanged."""
-    Path(path).write_text(tomli_w.dumps(params_to_dict(params)))
+    try:
+        Path(path).write_text(tomli_w.dumps(params_to_dict(params)))
+    except OSError as exc:
+        raise PneumpcConfigError(
+            f"cannot write the parameter file {str(path)!r}: {exc.strerror or exc}; "
+            "choose a path in an existing, writable folder"
+        ) from None
 
 
 def _parse_scalar(text: str) -> Any:

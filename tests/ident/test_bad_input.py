@@ -215,3 +215,18 @@ def test_cli_bad_kappa_and_volume_exit_2(tmp_path, capsys, pump_frame, valve_fra
     err = capsys.readouterr().err
     assert err.startswith("error: ") and match in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_unstable_arx_fit_is_reported_not_returned():
+    # a divergent record: n[k] = 1.05 n[k-1] + 0.01 u[k-1] fits a pole at 1.05 exactly
+    import numpy as np
+
+    from pneumpc.ident.arx import UnstableARXError, fit_arx_orders
+
+    rng = np.random.default_rng(0)
+    u = rng.choice([0.0, 4300.0], size=200)
+    y = np.zeros(200)
+    for k in range(1, 200):
+        y[k] = 1.05 * y[k - 1] + 0.01 * u[k - 1]
+    with pytest.raises(UnstableARXError, match="unstable"):
+        fit_arx_orders(y, u, 1, 1, 1)

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg import lstsq
 
-from pneumpc.errors import PneumpcInputError
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.ident._data import as_frame, columns, sample_period
 from pneumpc.params import ARXParams
 
@@ -80,8 +80,18 @@ def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -
     theta, *_ = lstsq(phi, y[k])
     if not np.all(np.isfinite(theta)):
         raise PneumpcInputError("the ARX least squares has no finite solution; is the input constant?")
-    return ARXParams(a=tuple(float(v) for v in theta[:na]),
-                     b=tuple(float(v) for v in theta[na:]), delay=int(delay))
+    try:
+        return ARXParams(a=tuple(float(v) for v in theta[:na]),
+                         b=tuple(float(v) for v in theta[na:]), delay=int(delay))
+    except PneumpcConfigError as exc:  # ARXParams refuses unstable models
+        raise UnstableARXError(
+            f"ARX orders na={na}, nb={nb}, delay={delay} fit an unstable motor model ({exc}); "
+            "choose other orders or record a richer input"
+        ) from None
+
+
+class UnstableARXError(PneumpcInputError):
+    """The least-squares ARX fit for the requested orders is unstable."""
 
 
 def k_step_predict(y: np.ndarray, u: np.ndarray, model: ARXParams, k: int) -> np.ndarray:
@@ -288,7 +298,11 @@ def fit_arx(
         )
     cands = []
     for na, nb, d in structures:
-        m = fit_arx_orders(y_est, u_est, na, nb, d)
+        try:
+            m = fit_arx_orders(y_est, u_est, na, nb, d)
+        except UnstableARXError:  # not a motor model: never selected
+            cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": float("nan")})
+            continue
         yh = k_step_predict(y, u, m, max(HORIZONS))
         yh[:split] = np.nan
         cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": fit_percentage(y, yh)})
