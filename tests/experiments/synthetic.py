@@ -72,8 +72,12 @@ class FakeResult:
         return self._df.copy()
 
 
-def fake_simulate(cfg, *, on_sample=None, stop_at=None):
-    """A fake closed loop: lagged response, constant powers; calls ``on_sample`` per row."""
+def fake_simulate(cfg, *, on_sample=None, on_precharge=None, stop_at=None):
+    """A fake closed loop: lagged response, constant powers; calls ``on_sample`` per row.
+
+    VC: ``on_precharge(6.4, 410.0)`` first, like the real closed loop when the
+    tank pre-charge ends.
+    """
     t, y, mode = lagged_response(cfg.n_patterns)
     n = t.size
     pt = np.linspace(2e5, 1.6e5, n) if cfg.circuit == "VC" else None
@@ -82,6 +86,8 @@ def fake_simulate(cfg, *, on_sample=None, stop_at=None):
     df = series(y, n_patterns=cfg.n_patterns, mode=mode, pt=pt, pump_on=pump_on,
                 e_pump=np.cumsum(np.full(n, p_pump * TS) + (pump_on if pump_on is not None else 0) * TS * 100),
                 e_valve=np.cumsum(np.full(n, 2.0 * TS)))
+    if on_precharge is not None and cfg.circuit == "VC":
+        on_precharge(6.4, 410.0)
     if on_sample is not None:
         for k, row in enumerate(df.to_dict("records")):
             if stop_at is not None and k == stop_at:

@@ -36,7 +36,12 @@ def _check_common(m, circuit, n_dwells=5):
     assert set(m["sse_flags"]) <= FLAGS
     for v, f in zip(m["sse_mm"], m["sse_flags"]):
         assert (v is None) == (f == "#")
-    assert len(m["os_mm"]) == n_dwells and all(o >= 0.0 for o in m["os_mm"])
+    assert len(m["os_mm"]) == n_dwells and all(o is None or o >= 0.0 for o in m["os_mm"])
+    # a stalled move has neither SSE nor OS; MOS is the mean over the moves that have one
+    for o, note in zip(m["os_mm"], m["sse_notes"]):
+        assert (o is None) == note.startswith("stalled")
+    os_ = [o for o in m["os_mm"] if o is not None]
+    assert m["mos_mm"] == (pytest.approx(sum(os_) / len(os_)) if os_ else None)
     e = m["energy_J"]
     assert set(e) >= {"pump", "valve", "system"}
     assert e["system"] == pytest.approx(e["pump"] + e["valve"], rel=1e-9, abs=1e-9)

@@ -130,6 +130,8 @@ def test_stall_is_reported_as_stall():
     assert m["start_time_s"] is None and m["settling_time_s"] is None
     # the carriage at 0 mm is 30 mm from the falls' target: more than 10 % of 70 mm
     assert all(n.startswith("stalled") for n in m["sse_notes"])
+    # a stalled move has no overshoot either (not 0, which would look like perfect tracking)
+    assert m["os_mm"] == [None] * 5 and m["mos_mm"] is None and m["msse_mm"] is None
     # a 2 mm offset after the step is still "reached" (within 10 % of 30 mm) ...
     y = lambda t: np.where(t < 0.5, 0.0, 0.028)  # noqa: E731
     assert metrics(series(y, mode=lambda t: np.where(t > 0.2, 2, 1)))["sse_flags"] == [""]
@@ -228,7 +230,9 @@ def test_full_synthetic_vc_run_has_every_key():
     assert m["msse_mm"] < 0.1 and m["rmse_mm"] > 0.5
     # upto_cycles keeps the first cycles only
     m1 = metrics(df, n_patterns=2, circuit="VC", upto_cycles=1)
-    assert len(m1["sse_mm"]) == 3 and m1["duration_s"] == pytest.approx(4.51)
+    # the record ends at 4.5 s (D-E2): duration = (samples - 1) * Ts, exactly
+    assert len(m1["sse_mm"]) == 3 and m1["duration_s"] == 4.5
+    assert m["duration_s"] == 7.5 and m["switches_per_s"] == m["mode_switches"] / 7.5
 
 
 def test_bad_inputs():
@@ -281,3 +285,36 @@ def test_sse_and_os_of_a_step_follow_their_definitions(offset_mm, overshoot_mm):
     assert m["sse_flags"] == [""]
     assert m["sse_mm"][0] == pytest.approx(-offset_mm, abs=1e-9)  # SSE = yd - y
     assert m["os_mm"][0] == pytest.approx(overshoot_mm, abs=1e-9)  # measured from the settled position
+
+
+def test_move_after_a_stall_is_not_reached():
+    # the step reaches 29.79 mm and the carriage stays there: the first rise stalls, so the
+    # carriage already sits at the target of the following fall (30 mm) without moving
+    y = lambda t: np.interp(t, [0.0, 0.3, 0.6, 10.0], [0.0, 0.0, 0.02979, 0.02979])  # noqa: E731
+    mode = lambda t: np.where((t >= 0.2) & (t < 0.6), 2, 1)  # noqa: E731
+    m = metrics(series(y, n_patterns=2, mode=mode), n_patterns=2)
+    assert m["sse_flags"] == ["", "#", "#", "#", "#"]
+    assert m["sse_mm"][0] == pytest.approx(0.21, abs=1e-9) and m["sse_mm"][1:] == [None] * 4
+    assert m["sse_notes"][1] == "stalled: the move was never reached"
+    for j in (2, 4):  # the falls back to 30 mm: no travel, so not "reached"
+        assert "did not move (previous move stalled)" in m["sse_notes"][j]
+    assert m["msse_mm"] == pytest.approx(0.21, abs=1e-9)  # only the real dwell
+    assert m["os_mm"][1:] == [None] * 4 and m["mos_mm"] == pytest.approx(m["os_mm"][0])
+    assert m["stalled"] is True
+    # the MPC previews the setpoint: a carriage that arrives before the move starts still made it
+    early = lambda t: np.interp(t, [0.0, 0.10, 0.24, 10.0], [0.0, 0.0, 0.030, 0.030])  # noqa: E731
+    m = metrics(series(early, mode=lambda t: np.where((t >= 0.05) & (t < 0.24), 2, 1)))
+    assert m["sse_flags"] == [""] and m["os_mm"] == [0.0] and not m["stalled"]
+    # a move that does travel from where the carriage was is reached as before
+    t, yq, md = lagged_response(2)
+    ok = metrics(series(yq, n_patterns=2, mode=md), n_patterns=2)
+    assert "#" not in ok["sse_flags"] and None not in ok["os_mm"]
+
+
+def test_replenishment_duration_has_no_float_noise():
+    t = np.round(np.arange(0.0, 10.0 + TS / 2, TS), 10)
+    on = ((t >= 1.0 - 1e-9) & (t < 4.68 - 1e-9)).astype(int)  # 368 samples
+    r = replenishments(t, on, np.cumsum(on * 1.0), TS)
+    assert r[0]["duration_s"] == 3.68  # exactly, not 3.6799999999999216
+    df = series(np.zeros(t.size), n_patterns=2, pt=np.full(t.size, 2e5), pump_on=on, t_end=10.0)
+    assert metrics(df, n_patterns=2, circuit="VC")["replenishments"][0]["duration_s"] == 3.68

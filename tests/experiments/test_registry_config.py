@@ -129,3 +129,13 @@ def test_toml_round_trip(tmp_path):
         load_config_file(get_experiment("PTest5"), f)
     with pytest.raises(PneumpcConfigError, match="does not exist"):
         load_config_file(get_experiment("PTest5"), tmp_path / "missing.toml")
+
+
+def test_fingerprint_includes_the_pneumpc_version(monkeypatch):
+    # a run made by older code must not count as "the same configuration" (reproduce reuses those)
+    import pneumpc._version
+
+    cfg = get_experiment("PTest5")
+    fp = config_fingerprint(cfg)
+    monkeypatch.setattr(pneumpc._version, "__version__", "0.0.0-older")
+    assert config_fingerprint(cfg) != fp

@@ -144,13 +144,15 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
 @click.command("reproduce")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for report.md, report.html, tables/, figures/ and one folder per experiment.")
-@click.option("--quick", is_flag=True, help="Reduced set: PTest5, VTest6 and shortened long tests (< 2 min).")
+@click.option("--quick", is_flag=True, help="Reduced set: PTest5, VTest6 and shortened long tests (about 7 s; < 2 min "
+              "on a fresh clone, which compiles the kernels first).")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes (default: number of cores).")
 @click.option("--only", "only", multiple=True, metavar="NAME", help="Run only these experiments. Repeatable.")
 @click.option("--csv", is_flag=True, help="Also write each run's timeseries.csv.")
 @click.option("--force", is_flag=True, help="Overwrite runs already in --out (complete runs of the same "
-              "configuration are reused otherwise).")
+              "configuration and pneumpc version are reused otherwise; a failed run is moved "
+              "aside to NAME.failed-<time>; a run a live process is writing is never touched).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def reproduce(out: Path, quick: bool, jobs: int | None, only: tuple[str, ...], csv: bool, force: bool,
               quiet: bool) -> None:

@@ -48,10 +48,25 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
     return plant, controller, supervisor, setpoint
 
 
-def build_closed_loop(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None) -> Any:
-    """Run ``cfg``'s closed loop and return the ``ClosedLoopResult``."""
+def build_closed_loop(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None,
+                      on_precharge: Callable[[float, float], None] | None = None) -> Any:
+    """Run ``cfg``'s closed loop and return the ``ClosedLoopResult``.
+
+    ``on_precharge(time_s, energy_J)``, if given, is called once for VC as
+    soon as the tank pre-charge ends, before the first tracking sample, so
+    an interrupted run still knows what the pre-charge cost.
+    """
     from pneumpc.closedloop import simulate_closed_loop
 
     plant, controller, supervisor, setpoint = make_parts(cfg)
+    if supervisor is not None and on_precharge is not None:
+        precharge = supervisor.precharge
+
+        def precharge_and_report(*args: Any, **kwargs: Any) -> Any:
+            pre = precharge(*args, **kwargs)
+            on_precharge(float(pre.time_s), float(pre.energy_J))
+            return pre
+
+        supervisor.precharge = precharge_and_report  # type: ignore[method-assign]
     return simulate_closed_loop(plant, controller, setpoint, n_steps=cfg.n_steps,
                                 supervisor=supervisor, on_sample=on_sample)

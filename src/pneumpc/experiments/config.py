@@ -339,9 +339,16 @@ def config_to_toml(cfg: ExperimentConfig) -> str:
 
 
 def config_fingerprint(cfg: ExperimentConfig) -> str:
-    """Short hash of everything that changes the run's result (not name/description)."""
+    """Short hash of everything that changes the run's result (not name/description).
+
+    Includes ``pneumpc.__version__``: a run made by another version of the
+    code is not "the same configuration", so ``reproduce`` never reuses it.
+    """
+    from pneumpc._version import __version__
+
     d = config_to_dict(cfg)
     for k in ("description", "overrides"):
         d.pop(k)
+    d["pneumpc_version"] = __version__
     blob = json.dumps(d, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]

@@ -20,11 +20,16 @@ Rules in one place (defaults in brackets):
   slower than ``creep_speed_max_m_s`` [0.5 mm/s] (leakage creep is steady
   state with drift, not motion; it is flagged ``**`` below). The settling
   instant of a move is the first such k after the move has been *reached*.
-* **reached**: the measured position came within ``(1 - reach_fraction)``
-  [10 %] of the move's distance of its target (3 mm for the 30 mm step,
-  7 mm for a 70 mm cycloid), between the start of the
-  move and the end of the SSE window. A move that is never reached is a
-  stall: SSE ``#`` (null).
+* **reached**: between the start of the move and the end of the SSE window
+  the measured position came within ``(1 - reach_fraction)`` [10 %] of the
+  move's distance of its target (3 mm for the 30 mm step, 7 mm for a 70 mm
+  cycloid) **and** had travelled at least ``reach_fraction`` [90 %] of that
+  distance from where it was before the move (at the start of the previous
+  dwell's SSE window, 0.4 s before the move starts, or at t = 0 for the
+  step; the MPC previews the setpoint and may start moving early). A move that is never
+  reached is a stall: SSE ``#`` (null), OS null. A carriage that already
+  sits at the target because the previous move stalled did not make the
+  move: also a stall (note "did not move (previous move stalled)").
 * **SSE window** of a dwell: 0.3 s ending 0.1 s before the dwell ends.
   Settled at or before the window start: plain (flag ``""``). Settled inside
   the window, no later than ``late_window_s`` [0.1 s] before its end: flag
@@ -107,7 +112,8 @@ class MetricRules:
         drift ``**`` [m].
     creep_speed_max_m_s : float
         With all valves closed, slower motion than this still counts as
-        settled (leakage creep) [m/s]; moves run at ~0.1 m/s.
+        settled (leakage creep) [m/s]; a 70 mm / 0.5 s cycloid averages
+        0.14 m/s and peaks at 0.28 m/s.
     """
 
     settle_samples: int = 10
@@ -153,6 +159,8 @@ class SSEResult:
         Settling instant of the move [s]; None if it never settled.
     note : str
         Why the flag was given, in words ("stalled", "never settled", ...).
+    reached : bool
+        False for a stalled move (never reached, or did not move at all).
     """
 
     value_mm: float | None
@@ -160,6 +168,7 @@ class SSEResult:
     window_s: tuple[float, float]
     settled_s: float | None
     note: str
+    reached: bool = True
 
 
 # --------------------------------------------------------------------------
@@ -222,14 +231,43 @@ def settle_index(y: np.ndarray, start: int, last: int, rules: MetricRules,
     return int(start + idx[0]) if idx.size else None
 
 
-def reach_index(y: np.ndarray, start: int, last: int, move: Move, rules: MetricRules) -> int | None:
-    """First sample in ``[start, last]`` where the move counts as reached (see module doc)."""
+def reach_index(y: np.ndarray, start: int, last: int, move: Move, rules: MetricRules,
+                ref: int | None = None) -> int | None:
+    """First sample in ``[start, last]`` where the move counts as reached (see module doc).
+
+    Reached needs real travel: at sample k the position is within
+    ``(1 - reach_fraction) * |distance|`` of the target **and** has covered
+    at least ``reach_fraction * |distance|`` in the direction of travel from
+    where the carriage was before the move began: ``y[ref]``, by default
+    ``y[start - 1]``. :func:`sse_analysis` takes ``ref`` at the start of the
+    previous dwell's SSE window (0.4 s before the move starts; sample 0 for
+    the step), because the MPC sees the setpoint ahead and may start moving
+    up to ``Np`` samples early. A carriage that already sits at the target
+    because the previous move stalled has not made this move.
+    """
     seg = np.asarray(y[start : last + 1], dtype=float)
     if seg.size == 0:
         return None
-    band = (1.0 - rules.reach_fraction) * abs(move.to_m - move.from_m)
-    ok = np.flatnonzero(np.abs(seg - move.to_m) <= band)
+    dist = abs(move.to_m - move.from_m)
+    band = (1.0 - rules.reach_fraction) * dist
+    near = np.abs(seg - move.to_m) <= band
+    y_from = float(y[max(int(start) - 1, 0) if ref is None else int(ref)])
+    travelled = move.direction * (seg - y_from) >= rules.reach_fraction * dist * (1.0 - 1e-9)
+    ok = np.flatnonzero(near & travelled)
     return int(start + ok[0]) if ok.size else None
+
+
+def _did_not_move(y: np.ndarray, ref: int, move: Move, rules: MetricRules) -> bool:
+    """True if the carriage was already within the reach band of the target before the move."""
+    band = (1.0 - rules.reach_fraction) * abs(move.to_m - move.from_m)
+    return abs(float(y[int(ref)]) - move.to_m) <= band
+
+
+def _ref_index(t: np.ndarray, move_list: Sequence[Move], j: int) -> int:
+    """Sample where the carriage is "before" move j: the start of the previous SSE window."""
+    if j == 0:
+        return 0
+    return min(_idx_at_or_after(t, move_list[j - 1].sse_window[0]), len(t) - 1)
 
 
 def _idx_at_or_after(t: np.ndarray, time: float) -> int:
@@ -272,18 +310,21 @@ def sse_analysis(
     y = np.asarray(y, float)
     yd = np.asarray(yd, float)
     mode = np.asarray(mode)
-    Ts = float(np.median(np.diff(t))) if t.size > 1 else 0.01
+    Ts = _nominal_Ts(t)
     out: list[SSEResult] = []
-    for mv in move_list:
+    for j, mv in enumerate(move_list):
         ws, we = mv.sse_window
         if we > t[-1] + _EPS_T:
             break
         i0 = _idx_at_or_after(t, mv.start_s)
         iw0 = _idx_at_or_after(t, ws)
         iw1 = _idx_at_or_before(t, we)
-        r = reach_index(y, i0, iw1, mv, rules)
+        ref = _ref_index(t, move_list, j)
+        r = reach_index(y, i0, iw1, mv, rules, ref)
         if r is None:
-            out.append(SSEResult(None, "#", (ws, we), None, "stalled: the move was never reached"))
+            note = ("stalled: did not move (previous move stalled)"
+                    if _did_not_move(y, ref, mv, rules) else "stalled: the move was never reached")
+            out.append(SSEResult(None, "#", (ws, we), None, note, reached=False))
             continue
         s = settle_index(y, r, iw1, rules, mode, Ts)
         if s is None:
@@ -317,18 +358,23 @@ def sse_analysis(
 
 def overshoots_mm(
     t: np.ndarray, y: np.ndarray, move_list: Sequence[Move], sse: Sequence[SSEResult]
-) -> list[float]:
+) -> list[float | None]:
     """OS_j: peak excursion beyond the settled position, in the direction of travel [mm].
 
     For move j the peak is taken from its start to the end of its dwell;
     the settled position is the mean measured position over the SSE
-    evaluation window, or, when the dwell has no SSE (``#``), the last
-    position of the dwell. OS_j >= 0.
+    evaluation window, or, when the dwell has no SSE (``#``, never
+    settled), the last position of the dwell. OS_j >= 0. A stalled move
+    (never reached, or did not move) has no overshoot: None (null), like
+    its SSE.
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
-    out: list[float] = []
+    out: list[float | None] = []
     for mv, s in zip(move_list, sse):
+        if not s.reached:
+            out.append(None)
+            continue
         i0 = _idx_at_or_after(t, mv.start_s)
         i1 = _idx_at_or_before(t, mv.dwell_end_s)
         if s.value_mm is not None:
@@ -365,10 +411,10 @@ def settling_time_s(
         return None
     i0 = _idx_at_or_after(t, start)
     i1 = _idx_at_or_before(t, move.dwell_end_s)
-    r = reach_index(np.asarray(y, float), i0, i1, move, rules)
+    r = reach_index(np.asarray(y, float), i0, i1, move, rules, ref=0)
     if r is None:
         return None
-    Ts = float(np.median(np.diff(t))) if t.size > 1 else 0.01
+    Ts = _nominal_Ts(t)
     s = settle_index(np.asarray(y, float), r, i1, rules, np.asarray(mode), Ts)
     return None if s is None else float(t[s] - start)
 
@@ -417,7 +463,7 @@ def replenishments(
         out.append(
             {
                 "start_s": float(t[a]),
-                "duration_s": float((b - a) * Ts),
+                "duration_s": float(round((b - a) * Ts, 9)),
                 "energy_J": float(e[nxt] - before),
             }
         )
@@ -488,6 +534,7 @@ def compute_metrics(
     init_in_totals: bool = False,
     upto_cycles: int | None = None,
     rules: MetricRules = MetricRules(),
+    Ts: float | None = None,
 ) -> dict[str, Any]:
     """Every metric of SPEC 7 for one run, keyed as ``metrics.json`` (SPEC 10.3).
 
@@ -513,6 +560,9 @@ def compute_metrics(
         compare VC-long with DPC-long over 29 cycles).
     rules : MetricRules
         Thresholds of the flags.
+    Ts : float, optional
+        Nominal sample period [s] (the runner passes ``params.timing.Ts``);
+        by default the median sample spacing, rounded to 1 ns.
 
     Returns
     -------
@@ -533,18 +583,19 @@ def compute_metrics(
     y = _col(data, "y_m").astype(float)
     yd = _col(data, "yd_m").astype(float)
     mode = _col(data, "mode").astype(int)
-    Ts = float(np.median(np.diff(t)))
+    Ts = _nominal_Ts(t) if Ts is None else float(Ts)
     mv = moves(n_cycles)
     sse = sse_analysis(t, y, yd, mode, mv, rules)
     os_ = overshoots_mm(t, y, mv, sse)
     values = [s.value_mm for s in sse]
     finite = [abs(v) for v in values if v is not None]
+    os_values = [abs(v) for v in os_ if v is not None]
     e_pump = _col(data, "e_pump_J").astype(float)
     e_valve = _col(data, "e_valve_J").astype(float)
     e_sys = _col(data, "e_system_J").astype(float)
     extra_init = float(init_energy_J) if (circuit == "VC" and init_in_totals) else 0.0
     switches = mode_switches(mode)
-    duration = float(t[-1] - t[0] + Ts)
+    duration = float(round((t.size - 1) * Ts, 9))  # t[0] .. t[-1]: 7.5 s for 751 samples
     cols = _columns(data)
     solve = _col(data, "solve_ms").astype(float) if "solve_ms" in cols else np.array([])
     fallback = np.asarray(_col(data, "fallback"), dtype=str) if "fallback" in cols else np.full(solve.size, "")
@@ -559,7 +610,7 @@ def compute_metrics(
         "sse_flags": [s.flag for s in sse],
         "msse_mm": float(np.mean(finite)) if finite else None,
         "os_mm": os_,
-        "mos_mm": float(np.mean(np.abs(os_))) if os_ else None,
+        "mos_mm": float(np.mean(os_values)) if os_values else None,
         "start_time_s": start_time_s(t, mode, mv[0].dwell_end_s),
         "settling_time_s": settling_time_s(t, y, mode, mv[0], rules),
         "energy_J": {
@@ -581,7 +632,7 @@ def compute_metrics(
         "sse_notes": [s.note for s in sse],
         "sse_windows_s": [list(s.window_s) for s in sse],
         "settled_at_s": [s.settled_s for s in sse],
-        "stalled": any(s.note.startswith("stalled") for s in sse),
+        "stalled": any(not s.reached for s in sse),
         "energy_tracking_J": {
             "pump": float(e_pump[-1]),
             "valve": float(e_valve[-1]),
@@ -606,6 +657,11 @@ def compute_metrics(
         out["init_energy_J"] = float(init_energy_J)
         out["replenishments"] = replenishments(t, pump_on, e_pump, Ts)
     return out
+
+
+def _nominal_Ts(t: np.ndarray) -> float:
+    """Median sample spacing rounded to 1 ns (removes the float noise of ``k * Ts`` times)."""
+    return float(round(float(np.median(np.diff(t))), 9)) if t.size > 1 else 0.01
 
 
 def _columns(data: Any) -> list[str]:

@@ -36,13 +36,15 @@ import pyarrow.parquet as pq
 from pneumpc._version import __version__
 from pneumpc.errors import PneumpcInputError
 
-__all__ = ["RunRecorder", "check_writable", "read_status", "prepare_run_dir", "RUN_FILES"]
+__all__ = ["RunRecorder", "check_writable", "read_status", "prepare_run_dir", "live_writer", "move_aside",
+           "RUN_FILES"]
 
 STATUS_FILE = "status.json"
 PARTS_DIR = "timeseries.parts"
-#: files and folders a run writes (and ``--force`` removes before a re-run)
+#: files and folders a run writes (and ``--force`` removes before a re-run, with ``NAME.png``)
 RUN_FILES = (
     STATUS_FILE, "config.toml", "metrics.json", "timeseries.parquet", "timeseries.csv", PARTS_DIR,
+    STATUS_FILE + ".tmp", "metrics.json.tmp",
 )
 
 
@@ -102,14 +104,45 @@ def read_status(run_dir: str | Path) -> dict[str, Any] | None:
     return st
 
 
+def live_writer(st: dict[str, Any] | None) -> int | None:
+    """The pid of another live process on this host still writing the run ``st``, else None."""
+    if not st or st.get("status") != "running" or st.get("host") != socket.gethostname():
+        return None
+    pid = st.get("pid")
+    if isinstance(pid, int) and pid != os.getpid() and _pid_alive(pid):
+        return pid
+    return None
+
+
+def move_aside(run_dir: str | Path, tag: str = "failed") -> Path:
+    """Rename ``run_dir`` to ``run_dir.TAG-<UTC timestamp>`` (kept as evidence) and return the new path."""
+    p = Path(run_dir)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    dest = p.with_name(f"{p.name}.{tag}-{stamp}")
+    k = 1
+    while dest.exists():
+        dest = p.with_name(f"{p.name}.{tag}-{stamp}-{k}")
+        k += 1
+    p.rename(dest)
+    return dest
+
+
 def prepare_run_dir(run_dir: str | Path, *, force: bool, fingerprint: str | None = None) -> Path:
     """Make ``run_dir`` ready for a new run: writable, and not holding a run unless ``force``.
 
-    With ``force`` the files of a previous run (:data:`RUN_FILES` and its
-    PNG figures) are removed; other files are left alone.
+    With ``force`` the files of the previous run (:data:`RUN_FILES` and its
+    figure ``NAME.png``, NAME from its status) are removed; other files,
+    other PNGs included, are left alone. A run still being written by a
+    live process on this host is never touched, even with ``force``.
     """
     p = check_writable(run_dir)
     st = read_status(p)
+    pid = live_writer(st)
+    if pid is not None:
+        raise PneumpcInputError(
+            f"{str(p)!r} holds a run of {st.get('experiment', '?')} that process {pid} is still writing; "
+            "wait for it to finish or stop it, or choose another --out"
+        )
     has_data = st is not None or (p / "timeseries.parquet").exists() or (p / "metrics.json").exists()
     if has_data and not force:
         what = (st or {}).get("status", "unknown")
@@ -125,8 +158,11 @@ def prepare_run_dir(run_dir: str | Path, *, force: bool, fingerprint: str | None
                 shutil.rmtree(q)
             elif q.exists():
                 q.unlink()
-        for png in p.glob("*.png"):
-            png.unlink()
+        exp = (st or {}).get("experiment")
+        if isinstance(exp, str) and exp and "/" not in exp and "\\" not in exp:
+            fig = p / f"{exp}.png"
+            if fig.is_file():
+                fig.unlink()
     return p
 
 

@@ -273,7 +273,8 @@ def _stall_lines(runs: dict[str, dict], names: Sequence[str]) -> list[str]:
         other = _ranges([j for j, note in bad if not note.startswith("stalled")])
         parts = []
         if stalls:
-            parts.append(f"**stalled**: the carriage never came within 10 % of the move distance of the setpoint "
+            parts.append(f"**stalled**: the carriage did not make the move (never came within 10 % of the move "
+                         f"distance of the setpoint, or sat there already after a previous stall) "
                          f"in dwell(s) {stalls}" + (f" (all {len(m['sse_flags'])})" if len(bad) == len(m["sse_flags"]) and not other else ""))
         if other:
             parts.append(f"never settled in dwell(s) {other}")

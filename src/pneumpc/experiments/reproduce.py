@@ -11,8 +11,12 @@ writable, and it must not hold another run unless ``force`` is given. A
 folder that already holds a *complete* run of the *same* configuration is
 reused (so re-running an interrupted ``reproduce`` only runs what is
 missing); a folder with an unfinished (incomplete or failed) run of the same
-configuration is run again. Any other existing run stops ``reproduce`` before
-anything runs, unless ``force``. A failing experiment does not stop the
+configuration is run again; a failed one is first moved aside to
+``DIR/NAME.failed-<UTC time>`` (diagnostic evidence). Any other existing run
+stops ``reproduce`` before anything runs, unless ``force``; a run still being
+written by a live process on this host stops it even with ``force``. The
+configuration fingerprint includes the pneumpc version, so a run made by
+other code is never reused. A failing experiment does not stop the
 others; the report lists it.
 """
 
@@ -29,9 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from pneumpc._version import __version__
 from pneumpc.errors import PneumpcInputError
 from pneumpc.experiments.config import ExperimentConfig, apply_overrides, config_fingerprint
-from pneumpc.experiments.records import check_writable, read_status
+from pneumpc.experiments.records import check_writable, live_writer, move_aside, read_status
 from pneumpc.experiments.registry import FULL_SET, QUICK_OVERRIDES, QUICK_SET, get_experiment
 
 __all__ = ["reproduce", "reproduce_configs", "ReproduceSummary"]
@@ -162,8 +167,11 @@ def reproduce(
         d = out / cfg.name
         check_writable(d)
         st = read_status(d)
+        pid = live_writer(st)
         if st is None:
             todo.append(cfg)
+        elif pid is not None:  # never touched, not even with force
+            conflicts.append(f"{cfg.name} (running: process {pid} is still writing it)")
         elif st.get("status") == "complete" and st.get("fingerprint") == config_fingerprint(cfg) and not force:
             reused.append(cfg.name)
         elif force:
@@ -172,13 +180,22 @@ def reproduce(
             todo.append(cfg)  # an unfinished run of the same configuration: run it again
             redo.add(cfg.name)
         else:
-            conflicts.append(f"{cfg.name} ({st.get('status')}, "
-                             f"{'same' if st.get('fingerprint') == config_fingerprint(cfg) else 'other'} configuration)")
+            same = st.get("fingerprint") == config_fingerprint(cfg)
+            made_by = st.get("pneumpc_version")
+            what = ("same configuration" if same else
+                    f"made by pneumpc {made_by}" if made_by not in (None, __version__) else "other configuration")
+            conflicts.append(f"{cfg.name} ({st.get('status')}, {what})")
     if conflicts:
         raise PneumpcInputError(
             f"{str(out)!r} already holds runs that reproduce would overwrite: {', '.join(conflicts)}; "
-            "pass --force to overwrite them, or choose another --out"
+            "pass --force to overwrite them (never a run still being written), or choose another --out"
         )
+    # a failed record is diagnostic evidence: moved aside (DIR/NAME.failed-<UTC time>), not deleted
+    for cfg in todo:
+        st = read_status(out / cfg.name)
+        if st is not None and st.get("status") == "failed":
+            move_aside(out / cfg.name, "failed")
+            check_writable(out / cfg.name)
 
     todo.sort(key=_cost, reverse=True)
     total = sum(c.n_steps for c in todo)

@@ -7,16 +7,20 @@
 2. the closed loop runs with a :class:`~pneumpc.experiments.records.RunRecorder`
    as its ``on_sample`` hook, so the time series reaches the disk every
    few seconds of simulated time;
-3. if the run is interrupted (Ctrl-C, SIGTERM, an exception) what was
+3. for VC the tank pre-charge time and energy go into ``status.json``
+   (``init_time_s``, ``init_energy_J``) as soon as the pre-charge ends;
+4. if the run is interrupted (Ctrl-C, SIGTERM, an exception) what was
    recorded is kept as ``timeseries.parquet``, metrics are computed over it
-   where possible, and ``status.json`` says ``"incomplete"`` (or
+   where possible (with the pre-charge, if it had ended), and
+   ``status.json`` and ``metrics.json`` say ``"incomplete"`` (or
    ``"failed"``) with the reason;
-4. otherwise ``metrics.json``, ``timeseries.parquet`` (``.csv``) and the
+5. otherwise ``metrics.json``, ``timeseries.parquet`` (``.csv``) and the
    test figure are written and the status becomes ``"complete"``.
 """
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import time
@@ -108,15 +112,26 @@ def write_json(path: Path, data: Any) -> None:
 # --------------------------------------------------------------------------
 
 
-def simulate_experiment(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None) -> Any:
+def simulate_experiment(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None,
+                        on_precharge: Callable[[float, float], None] | None = None) -> Any:
     """Build plant, controller (and the VC supervisor) for ``cfg`` and run the closed loop.
 
     Returns the closed loop's ``ClosedLoopResult`` (``.to_pandas()``,
-    ``init_time_s``, ``init_energy_J``).
+    ``init_time_s``, ``init_energy_J``). ``on_precharge(time_s, energy_J)``
+    is called when the VC tank pre-charge ends.
     """
     from pneumpc.experiments.build import build_closed_loop
 
-    return build_closed_loop(cfg, on_sample=on_sample)
+    return build_closed_loop(cfg, on_sample=on_sample, on_precharge=on_precharge)
+
+
+def _accepts(fn: Callable[..., Any], name: str) -> bool:
+    """True if ``fn`` takes the keyword ``name`` (or ``**kwargs``)."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == name or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
 
 
 def run_experiment(
@@ -178,14 +193,23 @@ def run_experiment(
         if progress is not None and rec.samples % 50 == 0:
             progress(rec.samples, total)
 
+    precharge: dict[str, float] = {}
+
+    def on_precharge(time_s: float, energy_J: float) -> None:
+        precharge.update(init_time_s=float(time_s), init_energy_J=float(energy_J))
+        rec.update(**precharge)  # on disk before tracking starts
+
+    kwargs: dict[str, Any] = {"on_sample": hook}
+    if _accepts(sim, "on_precharge"):
+        kwargs["on_precharge"] = on_precharge
     t0 = time.perf_counter()
     try:
-        result = sim(cfg, on_sample=hook)
+        result = sim(cfg, **kwargs)
     except BaseException as exc:
         kind = "incomplete" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "failed"
         reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
         df = rec.close(kind, reason=reason, csv=csv, wall_time_s=time.perf_counter() - t0)
-        _partial_metrics(cfg, df, run_dir, reason)
+        _partial_metrics(cfg, df, run_dir, reason, kind, precharge)
         raise
     wall = time.perf_counter() - t0
     if progress is not None:
@@ -213,9 +237,11 @@ def run_experiment(
     return RunOutcome(cfg, run_dir, "complete", metrics, df, wall)
 
 
-def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None) -> dict[str, Any]:
-    init_t = float(getattr(result, "init_time_s", 0.0) or 0.0)
-    init_e = float(getattr(result, "init_energy_J", 0.0) or 0.0)
+def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
+             precharge: dict[str, float] | None = None) -> dict[str, Any]:
+    pre = precharge or {}
+    init_t = float(getattr(result, "init_time_s", pre.get("init_time_s", 0.0)) or 0.0)
+    init_e = float(getattr(result, "init_energy_J", pre.get("init_energy_J", 0.0)) or 0.0)
     m = compute_metrics(
         df,
         experiment=cfg.name,
@@ -225,6 +251,7 @@ def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None) -> dic
         init_energy_J=init_e,
         init_in_totals=cfg.init_in_totals,
         rules=cfg.metrics,
+        Ts=float(cfg.params.timing.Ts),
     )
     m["long"] = cfg.long
     m["description"] = cfg.description
@@ -232,13 +259,19 @@ def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None) -> dic
     return m
 
 
-def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, reason: str) -> None:
-    """Metrics over what an interrupted run recorded (best effort; never raises)."""
+def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, reason: str,
+                     status: str, precharge: dict[str, float]) -> None:
+    """Metrics over what an interrupted run recorded (best effort; never raises).
+
+    ``status`` is the one written to ``status.json`` (``"incomplete"`` or
+    ``"failed"``); ``precharge`` holds the VC pre-charge time and energy if
+    the pre-charge had ended.
+    """
     try:
         if len(df) < 2:
             return
-        m = _metrics(cfg, df)
-        m.update(complete=False, status="incomplete", reason=reason,
+        m = _metrics(cfg, df, precharge=precharge)
+        m.update(complete=False, status=status, reason=reason,
                  config=config_to_dict(cfg), pneumpc_version=__version__)
         write_json(run_dir / "metrics.json", m)
     except Exception:  # noqa: BLE001 - the record itself is what matters
