@@ -88,7 +88,6 @@ class TankSupervisor:
             If the target is not reached within ``max_precharge_s``.
         """
         Ts = plant.params.timing.Ts
-        t0 = plant.time
         e0 = plant.energy()["system"]
         steps = 0
         limit = int(round(self.max_precharge_s / Ts))
@@ -105,5 +104,6 @@ class TankSupervisor:
             meas = plant.step(1, True)
             steps += 1
         self.pump_on = False
-        return PrechargeResult(time_s=plant.time - t0, energy_J=plant.energy()["system"] - e0,
+        # a whole number of samples, rounded to 1 ns so 635 * 0.01 reads 6.35
+        return PrechargeResult(time_s=round(steps * Ts, 9), energy_J=plant.energy()["system"] - e0,
                                steps=steps, measurement=meas)
