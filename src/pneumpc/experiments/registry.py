@@ -30,33 +30,43 @@ __all__ = ["EXPERIMENTS", "get_experiment", "experiment_names", "QUICK_SET", "FU
            "QUICK_OVERRIDES", "LONG_PAIRS"]
 
 
-def _entry(name: str, circuit: str, what: str) -> ExperimentConfig:
+def _describe(circuit: str, c) -> str:
+    """The SPEC 6.2 row of a controller config, as text (made from the config, so it cannot drift)."""
+    w = ("w_bi", "w_v", "w_p") if circuit == "DPC" else ("w_i", "w_v", "w_cv")
+    energy = [k for k in w[1:] if getattr(c, k) != 0.0]
+    weights = (f"tracking terms only, {w[0]}={getattr(c, w[0]):g}" if not energy
+               else ", ".join(f"{k}={getattr(c, k):g}" for k in w))
+    return f"{circuit}, Np={c.Np} Nm={c.Nm} Ndelta={c.Ndelta}, {weights} (SPEC 6.2)"
+
+
+def _entry(name: str, circuit: str) -> ExperimentConfig:
     vc = circuit == "VC"
+    controller = preset(name)  # the published table, SPEC 6.2 (pneumpc.control.config)
     return ExperimentConfig(
         name=name,
         circuit=circuit,
-        description=what,
+        description=_describe(circuit, controller),
         n_patterns=2,
-        controller=preset(name),  # the published table, SPEC 6.2 (pneumpc.control.config)
+        controller=controller,
         init_in_totals=vc,
     )
 
 
 _TABLE = [
     # DVMPC3P on DPC, SPEC 6.2: Np, Nm, Ndelta, w_bi, w_v, w_p
-    _entry("PTest1", "DPC", "DPC, Np=6 Nm=1 Ndelta=6, tracking terms only, w_bi=1 (SPEC 6.2)"),
-    _entry("PTest2", "DPC", "DPC, Np=6 Nm=2 Ndelta=3, tracking terms only, w_bi=1 (SPEC 6.2)"),
-    _entry("PTest3", "DPC", "DPC, Np=6 Nm=3 Ndelta=2, tracking terms only, w_bi=0.7 (SPEC 6.2)"),
-    _entry("PTest4", "DPC", "DPC, Np=9 Nm=3 Ndelta=3, tracking terms only, w_bi=1 (SPEC 6.2)"),
-    _entry("PTest5", "DPC", "DPC, Np=6 Nm=3 Ndelta=2, w_bi=0.45, w_v=1.7e-4, w_p=9e-5 (SPEC 6.2)"),
-    _entry("PTest6", "DPC", "DPC, Np=9 Nm=3 Ndelta=3, w_bi=0.5, w_v=1.8e-3, w_p=1.3e-4 (SPEC 6.2)"),
+    _entry("PTest1", "DPC"),
+    _entry("PTest2", "DPC"),
+    _entry("PTest3", "DPC"),
+    _entry("PTest4", "DPC"),
+    _entry("PTest5", "DPC"),
+    _entry("PTest6", "DPC"),
     # DVMPC3V on VC, SPEC 6.2: Np, Nm, Ndelta, w_i, w_v, w_cv; tank pre-charged, pre-charge counted
-    _entry("VTest1", "VC", "VC, Np=6 Nm=1 Ndelta=6, tracking terms only, w_i=1 (SPEC 6.2)"),
-    _entry("VTest2", "VC", "VC, Np=6 Nm=2 Ndelta=3, tracking terms only, w_i=1 (SPEC 6.2)"),
-    _entry("VTest3", "VC", "VC, Np=6 Nm=3 Ndelta=2, tracking terms only, w_i=1 (SPEC 6.2)"),
-    _entry("VTest4", "VC", "VC, Np=9 Nm=3 Ndelta=3, tracking terms only, w_i=1 (SPEC 6.2)"),
-    _entry("VTest5", "VC", "VC, Np=6 Nm=3 Ndelta=2, w_i=1, w_v=1e-12, w_cv=4e-3 (SPEC 6.2)"),
-    _entry("VTest6", "VC", "VC, Np=9 Nm=3 Ndelta=3, w_i=1, w_v=0, w_cv=1.5e-3 (SPEC 6.2)"),
+    _entry("VTest1", "VC"),
+    _entry("VTest2", "VC"),
+    _entry("VTest3", "VC"),
+    _entry("VTest4", "VC"),
+    _entry("VTest5", "VC"),
+    _entry("VTest6", "VC"),
 ]
 
 _BY = {c.name: c for c in _TABLE}
