@@ -97,9 +97,9 @@ def test_fp_is_out_of_sample(arx_data, pump):
     d = arx_data[pump].frame
     y, u = d.speed_rpm.to_numpy(), d.setpoint_rpm.to_numpy()
     fit = fit_arx(d)
-    est = fit_arx_orders(y[:fit.split], u[:fit.split], fit.na, fit.nb, fit.params.delay)
+    est = fit_arx_orders(y[:fit.split], u[:fit.split], fit.na, fit.nb, fit.params.delay, fit.estimator)
     assert fit.params_estimation == est
-    assert fit.params == fit_arx_orders(y, u, fit.na, fit.nb, fit.params.delay)
+    assert fit.params == fit_arx_orders(y, u, fit.na, fit.nb, fit.params.delay, fit.estimator)
     for k in (1, 6, 9):
         yh = k_step_predict(y, u, est, k)
         yh[:fit.split] = np.nan

@@ -122,11 +122,16 @@ def valve_cmd(data: Path, out: Path, volume: float, train: str, val: str, charge
 @click.option("--max-delay", default=5, show_default=True, type=click.IntRange(0, 50))
 @click.option("--val-fraction", default=0.3, show_default=True, type=float,
               help="Trailing fraction of the record used for validation.")
+@click.option("--estimator", default="oe", show_default=True,
+              type=click.Choice(["oe", "iv", "ls"], case_sensitive=False),
+              help="oe: output error (least squares on the simulation error, holds under speed-sensor "
+                   "noise); iv: instrumental variables; ls: the SPEC 8 one-step least squares "
+                   "(biased under output noise).")
 def arx_cmd(data: Path, out: Path, pump: str, orders: str | None, max_na: int, max_nb: int,
-            max_delay: int, val_fraction: float) -> None:
+            max_delay: int, val_fraction: float, estimator: str) -> None:
     """Motor speed ARX: orders, delay, coefficients, k-step fit percentages.
 
-    Columns: time_s, setpoint_rpm, speed_rpm.
+    Columns: time_s, setpoint_rpm, speed_rpm. params.json names the estimator that ran.
     """
     from pneumpc.ident.arx import fit_arx
 
@@ -136,10 +141,12 @@ def arx_cmd(data: Path, out: Path, pump: str, orders: str | None, max_na: int, m
         if len(fixed) != 3:
             raise PneumpcInputError(f"--orders takes three integers na,nb,delay; got {orders!r}")
     fit = fit_arx(data, orders=fixed, na_range=range(1, max_na + 1), nb_range=range(1, max_nb + 1),
-                  delay_range=range(0, max_delay + 1), validation_fraction=val_fraction)
+                  delay_range=range(0, max_delay + 1), validation_fraction=val_fraction,
+                  estimator=estimator.lower())
     p = fit.params
-    click.echo(f"ARX na={fit.na}, nb={fit.nb}, delay={p.delay}: a={list(p.a)}, b={list(p.b)}; FP "
-               + ", ".join(f"{k}-step {v:.1f} %" for k, v in fit.fp.items()))
+    click.echo(f"ARX ({fit.estimator}) na={fit.na}, nb={fit.nb}, delay={p.delay}: a={list(p.a)}, "
+               f"b={list(p.b)}; FP " + ", ".join(f"{k}-step {v:.1f} %" for k, v in fit.fp.items())
+               + f", simulation {fit.fp_sim:.1f} %")
     _write(out, fit.to_dict(), fit.to_params_dict(pump.upper()), fit, f"pump {pump.upper()} motor ARX")
 
 
@@ -220,12 +227,16 @@ def friction_cmd(data: Path, out: Path, mass: float | None, force_estimate: str,
 @click.option("--which", default="A", show_default=True, type=click.Choice(["A", "B"], case_sensitive=False),
               help="valve: pair A (CV1/EV1) or B (CV2/EV2); pump/arx: pump A or B.")
 @click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--speed-noise", default="equation", show_default=True,
+              type=click.Choice(["equation", "output"]),
+              help="pump/arx: 5 RPM white noise as ARX equation noise, or on the measured speed only "
+                   "(a speed encoder, SPEC 15).")
 @click.option("--source", default="dvmpc", show_default=True,
               type=click.Choice(["dvmpc", "plant", "simple"]),
               help="friction data: 'dvmpc' = SPEC 6.4 (eight DVMPC3V runs on VCPlant), 'plant' = "
                    "VCPlant with a simple on/off exciter, 'simple' = the built-in cylinder "
                    "simulation (no RC filters).")
-def simulate_cmd(kind: str, out: Path, which: str, seed: int, source: str) -> None:
+def simulate_cmd(kind: str, out: Path, which: str, seed: int, speed_noise: str, source: str) -> None:
     """Write a simulated SPEC 6.4 experiment (published parameters) in the procedure's format."""
     from pneumpc.ident import experiments as ex
     from pneumpc.ident._data import write_table
@@ -237,9 +248,9 @@ def simulate_cmd(kind: str, out: Path, which: str, seed: int, source: str) -> No
         cn, en = ex.VALVE_PAIRS[w]
         hint = f"; fit it with --charge-name {cn} --exhaust-name {en}"
     elif kind == "pump":
-        d = ex.simulate_pump_prbs(w, seed=seed)
+        d = ex.simulate_pump_prbs(w, seed=seed, speed_noise=speed_noise)
     elif kind == "arx":
-        d = ex.simulate_pump_prbs(w, seed=seed, stop_pressure=float("inf"))
+        d = ex.simulate_pump_prbs(w, seed=seed, stop_pressure=float("inf"), speed_noise=speed_noise)
         d = ex.SimulatedData(d.frame[["time_s", "setpoint_rpm", "speed_rpm"]], d.truth, d.description)
     elif source == "dvmpc":
         d = ex.simulate_friction_runs_dvmpc(seed=seed)

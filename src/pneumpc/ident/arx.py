@@ -18,6 +18,33 @@ coefficients are then refitted on the whole record.
 Fit percentage of a k-step-ahead prediction ``n^`` (SPEC 8)::
 
     FP = (1 - ||n - n^|| / ||n - mean(n)||) * 100 %
+
+Estimators (SPEC 15, ``estimator=``):
+
+``"ls"``
+    Linear least squares on the one-step equation (SPEC 8). Unbiased only
+    when the noise enters as ARX *equation* noise; with white noise on the
+    measured speed (a speed encoder) the regressors ``n[k-i]`` carry the
+    noise and the coefficients are biased, and the 9-step validation fit
+    then prefers over-sized structures. Structures are scored by the
+    9-step-ahead validation fit.
+``"iv"``
+    Instrumental variables (Soederstroem & Stoica, the auxiliary-model
+    IV): the regressors' past speeds are replaced, as instruments, by the
+    noise-free simulated output of the previous estimate; three passes
+    starting from least squares. Consistent under output noise.
+    Structures are scored by the validation *simulation* fit.
+``"oe"`` (default)
+    Output error: the IV estimate refined by
+    :func:`scipy.optimize.least_squares` on the simulation error
+    ``n - B/A u`` (the prediction-error method for the output-error model,
+    maximum likelihood under white output noise; still consistent for the
+    dynamics under equation noise, with a larger variance). Structures are
+    scored by the validation simulation fit, which, unlike a k-step fit,
+    does not reward modelling the noise.
+
+The simulation used by ``"iv"``/``"oe"`` starts from the first measured
+samples (the record need not start at rest).
 """
 
 from __future__ import annotations
@@ -34,13 +61,22 @@ from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.ident._data import as_frame, columns, sample_period
 from pneumpc.params import ARXParams
 
-__all__ = ["ARX_COLUMNS", "ARXFit", "fit_arx_orders", "fit_arx", "k_step_predict", "fit_percentage"]
+__all__ = ["ARX_COLUMNS", "ESTIMATORS", "ARXFit", "fit_arx_orders", "fit_arx", "k_step_predict",
+           "simulate_output", "fit_percentage"]
 
 ARX_COLUMNS = ("time_s", "setpoint_rpm", "speed_rpm")
 #: prediction horizons reported (SPEC 8)
 HORIZONS = (1, 6, 9)
 #: samples needed per estimated coefficient
 SAMPLES_PER_COEFF = 10
+#: estimator names and what they are (reported in params.json)
+ESTIMATORS = {
+    "ls": "linear least squares on the one-step ARX equation (biased under output noise)",
+    "iv": "instrumental variables, auxiliary-model instruments (consistent under output noise)",
+    "oe": "output error: IV start refined by scipy.optimize.least_squares on the simulation error",
+}
+#: instrumental-variable passes
+IV_PASSES = 3
 
 
 def _lag0(na: int, nb: int, delay: int) -> int:
@@ -48,8 +84,92 @@ def _lag0(na: int, nb: int, delay: int) -> int:
     return max(na, delay + nb - 1, 0)
 
 
-def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> ARXParams:
-    """Least-squares ARX coefficients for fixed orders (SPEC 8).
+def _regressors(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    k = np.arange(_lag0(na, nb, delay), y.size)
+    cols = [y[k - i] for i in range(1, na + 1)] + [u[k - delay - j] for j in range(nb)]
+    return np.column_stack(cols), k
+
+
+def _simulate(theta: np.ndarray, y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -> np.ndarray:
+    """Noise-free output ``B/A u`` [RPM]; the first ``_lag0`` samples are the measured ones (start state)."""
+    from scipy.signal import lfilter, lfiltic
+
+    k0 = _lag0(na, nb, delay)
+    a, b = theta[:na], theta[na:]
+    num = np.concatenate([np.zeros(delay), b])
+    den = np.concatenate([[1.0], -a])
+    out = np.empty(y.size)
+    out[:k0] = y[:k0]
+    if k0 == 0:
+        out[:] = lfilter(num, den, u)
+        return out
+    # state at k0 from the measured past: outputs y[k0-1], y[k0-2], ..., inputs u[k0-1], ...
+    zi = lfiltic(num, den, y=y[k0 - 1::-1][:na], x=u[k0 - 1::-1][:num.size - 1])
+    out[k0:], _ = lfilter(num, den, u[k0:], zi=zi)
+    return out
+
+
+def simulate_output(y: np.ndarray, u: np.ndarray, model: ARXParams) -> np.ndarray:
+    """Simulated speed ``n^ = B/A u`` [RPM] from the first measured samples on (SPEC 15).
+
+    Unlike :func:`k_step_predict` no measured speed is used after the start.
+    """
+    na, nb = len(model.a), len(model.b)
+    theta = np.concatenate([model.a, model.b]).astype(float)
+    return _simulate(theta, np.asarray(y, float), np.asarray(u, float), na, nb, model.delay)
+
+
+def _stabilised(theta: np.ndarray, na: int, rmax: float = 0.995) -> np.ndarray:
+    """``theta`` with poles outside ``rmax`` pulled radially onto it (a start for the simulation)."""
+    poles = np.roots(np.concatenate([[1.0], -theta[:na]]))
+    mag = np.abs(poles)
+    if poles.size == 0 or np.all(mag < rmax):
+        return theta
+    poles = np.where(mag >= rmax, poles / np.where(mag > 0, mag, 1.0) * rmax, poles)
+    out = theta.copy()
+    out[:na] = -np.real(np.poly(poles))[1:]
+    return out
+
+
+def _iv(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int, theta: np.ndarray) -> np.ndarray:
+    """Auxiliary-model instrumental variables, ``IV_PASSES`` passes from ``theta``."""
+    phi, k = _regressors(y, u, na, nb, delay)
+    for _ in range(IV_PASSES):
+        x = _simulate(_stabilised(theta, na), y, u, na, nb, delay)
+        if not np.all(np.isfinite(x)):
+            break
+        z, _ = _regressors(x, u, na, nb, delay)
+        new, *_ = lstsq(z.T @ phi, z.T @ y[k])
+        if not np.all(np.isfinite(new)):
+            break
+        theta = new
+    return theta
+
+
+def _oe(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int, theta0: np.ndarray) -> np.ndarray:
+    """Minimise the simulation error ``y - B/A u`` (least_squares, trust-region reflective)."""
+    from scipy.optimize import least_squares
+
+    k0 = _lag0(na, nb, delay)
+    scale = float(np.std(y)) or 1.0
+    big = np.full(y.size - k0, 1e3)  # residual of a diverging simulation: far worse than any fit
+
+    def resid(th: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = (_simulate(th, y, u, na, nb, delay)[k0:] - y[k0:]) / scale
+        if not np.all(np.isfinite(r)) or np.max(np.abs(r)) > 1e3:
+            return big
+        return r
+
+    start = _stabilised(theta0, na)
+    sol = least_squares(resid, start, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-10, max_nfev=200 * (na + nb))
+    return sol.x if np.all(np.isfinite(sol.x)) else start
+
+
+def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int,
+                   estimator: str = "ls") -> ARXParams:
+    """ARX coefficients for fixed orders (SPEC 8, SPEC 15).
 
     Parameters
     ----------
@@ -59,12 +179,16 @@ def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -
         Speed setpoint ``u[k]`` [RPM].
     na, nb, delay : int
         Autoregressive order, number of input coefficients, input delay [samples].
+    estimator : {"ls", "iv", "oe"}
+        Least squares (SPEC 8), instrumental variables or output error
+        (module docstring).
 
     Returns
     -------
     ARXParams
     """
     na, nb, delay = _check_structure((na, nb, delay))
+    estimator = _check_estimator(estimator)
     k0 = _lag0(na, nb, delay)
     n = y.size
     need = SAMPLES_PER_COEFF * (na + nb)
@@ -74,12 +198,14 @@ def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -
             f"{max(n - k0, 0)} equation(s), at least {need} ({SAMPLES_PER_COEFF} per coefficient) "
             "are needed; record longer or lower the orders"
         )
-    k = np.arange(k0, n)
-    cols = [y[k - i] for i in range(1, na + 1)] + [u[k - delay - j] for j in range(nb)]
-    phi = np.column_stack(cols)
+    phi, k = _regressors(y, u, na, nb, delay)
     theta, *_ = lstsq(phi, y[k])
     if not np.all(np.isfinite(theta)):
         raise PneumpcInputError("the ARX least squares has no finite solution; is the input constant?")
+    if estimator in ("iv", "oe"):
+        theta = _iv(y, u, na, nb, delay, theta)
+    if estimator == "oe":
+        theta = _oe(y, u, na, nb, delay, theta)
     try:
         return ARXParams(a=tuple(float(v) for v in theta[:na]),
                          b=tuple(float(v) for v in theta[na:]), delay=int(delay))
@@ -88,6 +214,14 @@ def fit_arx_orders(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int) -
             f"ARX orders na={na}, nb={nb}, delay={delay} fit an unstable motor model ({exc}); "
             "choose other orders or record a richer input"
         ) from None
+
+
+def _check_estimator(estimator: Any) -> str:
+    if not isinstance(estimator, str) or estimator.lower() not in ESTIMATORS:
+        raise PneumpcInputError(
+            f"ARX estimator must be one of {', '.join(ESTIMATORS)} ('oe' under speed-sensor noise, "
+            f"'ls' for the SPEC 8 least squares); got {estimator!r}")
+    return estimator.lower()
 
 
 class UnstableARXError(PneumpcInputError):
@@ -149,9 +283,15 @@ class ARXFit:
     params_estimation : ARXParams
         The chosen structure estimated on the estimation part (the model ``fp`` scores).
     candidates : list of dict
-        Every (na, nb, delay) tried with its validation FP for k = 9 [%].
+        Every (na, nb, delay) tried with its validation FP for k = 9
+        (``fp_val_9``) and of the simulation (``fp_val_sim``) [%].
     split : int
         First sample of the validation part.
+    estimator : str
+        Which estimator ran (:data:`ESTIMATORS`).
+    fp_sim : float
+        Out-of-sample fit percentage of the simulation ``B/A u`` on the
+        validation part (the selection score of "iv"/"oe") [%].
     """
 
     params: ARXParams
@@ -162,6 +302,8 @@ class ARXFit:
     speed_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     setpoint_rpm: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     params_estimation: ARXParams | None = None
+    estimator: str = "ls"
+    fp_sim: float = float("nan")
 
     @property
     def na(self) -> int:
@@ -176,7 +318,12 @@ class ARXFit:
         return {
             "na": self.na, "nb": self.nb, "delay": self.params.delay,
             "a": list(self.params.a), "b": list(self.params.b),
+            "estimator": self.estimator,
+            "estimator_description": ESTIMATORS[self.estimator],
+            "selection_score": ("fp_val_9 (9-step-ahead validation fit)" if self.estimator == "ls"
+                                else "fp_val_sim (validation simulation fit)"),
             **{f"fp_{k}": self.fp[k] for k in HORIZONS},
+            "fp_sim": self.fp_sim,
             "fp_model": "estimated on the estimation part, scored on the validation part (out-of-sample)",
             "estimation_model": ({"a": list(self.params_estimation.a), "b": list(self.params_estimation.b)}
                                  if self.params_estimation is not None else None),
@@ -209,10 +356,12 @@ class ARXFit:
         for k in HORIZONS:
             yh = k_step_predict(y, u, scored, k)
             ax.plot(t[sl], yh[sl], lw=0.9, label=f"{k}-step ahead (FP {self.fp[k]:.1f} %)")
+        ys = simulate_output(y, u, scored)
+        ax.plot(t[sl], ys[sl], lw=0.9, ls="--", label=f"simulation (FP {self.fp_sim:.1f} %)")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("motor speed [RPM]")
-        ax.set_title(f"ARX na={self.na}, nb={self.nb}, delay={self.params.delay}: validation part, "
-                     f"model estimated on the estimation part")
+        ax.set_title(f"ARX na={self.na}, nb={self.nb}, delay={self.params.delay} ({self.estimator}): "
+                     f"validation part, model estimated on the estimation part")
         ax.legend(fontsize=8)
         return fig
 
@@ -238,6 +387,7 @@ def fit_arx(
     delay_range: Sequence[int] = range(0, 6),
     validation_fraction: float = 0.3,
     tol_fp: float = 0.1,
+    estimator: str = "oe",
 ) -> ARXFit:
     """Identify the motor ARX from a speed record (SPEC 8).
 
@@ -254,11 +404,17 @@ def fit_arx(
     tol_fp : float
         Candidates within this many FP percentage points of the best count
         as equally good; the simplest of them is chosen [%].
+    estimator : {"oe", "iv", "ls"}
+        How the coefficients are estimated and the structures scored
+        (module docstring): ``"oe"`` (default) and ``"iv"`` hold under
+        white noise on the measured speed, ``"ls"`` is the SPEC 8 least
+        squares (9-step validation fit).
 
     Returns
     -------
     ARXFit
     """
+    estimator = _check_estimator(estimator)
     frame = as_frame(data)
     cols = columns(frame, ARX_COLUMNS, "arx")
     t = cols["time_s"]
@@ -297,16 +453,23 @@ def fit_arx(
             f"(max lag {max_lag}); record longer or lower the orders"
         )
     cands = []
+    fitted = {}
     for na, nb, d in structures:
         try:
-            m = fit_arx_orders(y_est, u_est, na, nb, d)
+            m = fit_arx_orders(y_est, u_est, na, nb, d, estimator)
         except UnstableARXError:  # not a motor model: never selected
-            cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": float("nan")})
+            cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": float("nan"),
+                          "fp_val_sim": float("nan")})
             continue
+        fitted[(na, nb, d)] = m
         yh = k_step_predict(y, u, m, max(HORIZONS))
         yh[:split] = np.nan
-        cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": fit_percentage(y, yh)})
-    scores = np.array([c["fp_val_9"] for c in cands], dtype=float)
+        ys = simulate_output(y, u, m)
+        ys[:split] = np.nan
+        cands.append({"na": na, "nb": nb, "delay": d, "fp_val_9": fit_percentage(y, yh),
+                      "fp_val_sim": fit_percentage(y, ys)})
+    score_key = "fp_val_9" if estimator == "ls" else "fp_val_sim"
+    scores = np.array([c[score_key] for c in cands], dtype=float)
     if not np.isfinite(scores).any():
         raise PneumpcInputError("no ARX structure produced a finite validation fit; check the data")
     best = np.nanmax(scores)
@@ -314,12 +477,14 @@ def fit_arx(
     pick = min(near, key=lambda i: (cands[i]["na"] + cands[i]["nb"], -scores[i]))
     c = cands[pick]
     # validation fit (SPEC 8): the model estimated on the first part only, scored on the rest
-    est = fit_arx_orders(y_est, u_est, c["na"], c["nb"], c["delay"])
+    est = fitted[(c["na"], c["nb"], c["delay"])]
     fp = {}
     for k in HORIZONS:
         yh = k_step_predict(y, u, est, k)
         yh[:split] = np.nan
         fp[k] = fit_percentage(y, yh)
-    model = fit_arx_orders(y, u, c["na"], c["nb"], c["delay"])  # final fit on the whole record
+    # final fit on the whole record
+    model = fit_arx_orders(y, u, c["na"], c["nb"], c["delay"], estimator)
     return ARXFit(params=model, fp=fp, candidates=cands, split=split, time_s=t, speed_rpm=y,
-                  setpoint_rpm=u, params_estimation=est)
+                  setpoint_rpm=u, params_estimation=est, estimator=estimator,
+                  fp_sim=c["fp_val_sim"])

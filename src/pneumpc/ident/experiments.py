@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
+from pneumpc.errors import PneumpcInputError
 from pneumpc.ident._mech import mech_step
 from pneumpc.models.cylinder import dpa_dt_nb, dpb_dt_nb, pneumatic_force_nb
 from pneumpc.models.pump import arx_simulate, pump_mass_flow, pump_power
@@ -231,6 +232,7 @@ def simulate_pump_prbs(
     stop_pressure: float = 450e3,
     max_pulse_s: float = 1.5,
     speed_noise_rpm: float = 5.0,
+    speed_noise: str = "equation",
     pressure_noise_Pa: float = 200.0,
     power_noise_W: float = 0.5,
     Ts: float = 0.01,
@@ -241,7 +243,10 @@ def simulate_pump_prbs(
     """The pump test of SPEC 6.4: PRBS speed setpoint, pump filling a 2 L tank.
 
     The motor speed follows the pump's ARX (SPEC 2.6) at the 100 Hz sample
-    rate with white equation noise ``speed_noise_rpm``; between samples the
+    rate with white noise ``speed_noise_rpm`` RMS, as ARX equation noise
+    (``speed_noise="equation"``, the default) or on the measured speed only
+    (``"output"``: a speed encoder, SPEC 15; the pump is driven by the
+    noise-free speed); between samples the
     speed is interpolated linearly and the tank pressure is integrated at
     ``Ts / substeps`` (1 kHz) with the mass-conserving tank of SPEC 2.3,
     ``dP/dt = n_tank R T mdot_p / V`` (``gas.n_tank``). The test ends at
@@ -262,8 +267,15 @@ def simulate_pump_prbs(
     a = np.asarray(pp.arx.a)
     b = np.asarray(pp.arx.b)
     e = rng.normal(0.0, speed_noise_rpm, n)
-    # ARX with equation noise: n[k] = sum a_i n[k-i] + sum b_j u[k-d-j] + e[k]
-    speed = arx_simulate(u, pp.arx) + arx_simulate(e, type(pp.arx)(a=tuple(a), b=(1.0,), delay=0))
+    if speed_noise == "equation":
+        # ARX with equation noise: n[k] = sum a_i n[k-i] + sum b_j u[k-d-j] + e[k]
+        speed = arx_simulate(u, pp.arx) + arx_simulate(e, type(pp.arx)(a=tuple(a), b=(1.0,), delay=0))
+        measured_speed = speed
+    elif speed_noise == "output":
+        speed = arx_simulate(u, pp.arx)
+        measured_speed = speed + e
+    else:
+        raise PneumpcInputError(f"speed_noise must be 'equation' or 'output', got {speed_noise!r}")
     # no clamp at 0 RPM: a clamp would make the record non-ARX and bias the fit
     p = np.empty(n)
     p[0] = g.P_atm
@@ -279,14 +291,14 @@ def simulate_pump_prbs(
         if pk >= stop_pressure:
             last = k + 2
             break
-    speed, u, p = speed[:last], u[:last], p[:last]
+    speed, u, p, measured_speed = speed[:last], u[:last], p[:last], measured_speed[:last]
     power = pump_power(speed, p, pp)
     stop_txt = (f"stop at {stop_pressure / 1e3:g} kPa" if math.isfinite(stop_pressure)
                 else "no pressure stop")
     frame = pd.DataFrame({
         "time_s": np.arange(last) * Ts,
         "setpoint_rpm": u,
-        "speed_rpm": speed,
+        "speed_rpm": measured_speed,
         "p_tank_Pa": p + rng.normal(0.0, pressure_noise_Pa, last),
         "power_W": np.asarray(power) + rng.normal(0.0, power_noise_W, last),
     })
@@ -296,7 +308,7 @@ def simulate_pump_prbs(
         description=(
             f"pump PRBS test: 0/{pp.speed_setpoint_rpm:g} RPM pulses up to {max_pulse_s:g} s into "
             f"a {tank_volume * 1e3:g} L tank, {last * Ts:.1f} s ({stop_txt}), "
-            f"polytropic index {g.n_tank:g}; internal step {h * 1e3:g} ms; noise: ARX equation "
+            f"polytropic index {g.n_tank:g}; internal step {h * 1e3:g} ms; noise: ARX {speed_noise} "
             f"{speed_noise_rpm:g} RPM, pressure {pressure_noise_Pa:g} Pa, power {power_noise_W:g} W "
             f"RMS; seed {seed}"
         ),
