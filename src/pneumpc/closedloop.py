@@ -1,6 +1,7 @@
 """Closed-loop simulation: a controller driving a plant on a setpoint (SPEC 5, 6).
 
-:func:`simulate_closed_loop` runs the sample loop of a real controller:
+:func:`simulate_closed_loop` drives the sample step of :class:`pneumpc.loop.ControlLoop`
+(the same step the rig loop and the Gymnasium envs use) in virtual time:
 read the measurement at t_k, let the VC supervisor set the pump switch
 from the measured tank pressure, let the controller choose a mode from the
 window of future setpoints, command both, step the plant to t_{k+1}.
@@ -19,7 +20,7 @@ import numpy as np
 
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 
-__all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS"]
+__all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS", "check_pairing", "result_config"]
 
 #: columns of :meth:`ClosedLoopResult.to_pandas`, in order (units in the names; SI)
 COLUMNS: tuple[str, ...] = (
@@ -105,23 +106,6 @@ class ClosedLoopResult:
         return fig
 
 
-def _setpoint_fn(setpoint: Any, Ts: float) -> Callable[[np.ndarray], np.ndarray]:
-    if callable(setpoint):
-        def f(t: np.ndarray) -> np.ndarray:
-            return np.asarray(setpoint(t), dtype=np.float64) * np.ones_like(t)
-        return f
-    arr = np.asarray(setpoint, dtype=np.float64).reshape(-1)
-    if arr.size == 0:
-        raise PneumpcInputError("setpoint array is empty; give yd sampled at Ts [m]")
-    if not np.all(np.isfinite(arr)):
-        raise PneumpcInputError("setpoint array has non-finite values")
-
-    def g(t: np.ndarray) -> np.ndarray:
-        k = np.clip(np.rint(np.asarray(t) / Ts).astype(np.int64), 0, arr.size - 1)
-        return arr[k]  # beyond the end the last value holds
-    return g
-
-
 def simulate_closed_loop(
     plant: Any,
     controller: Any,
@@ -133,6 +117,7 @@ def simulate_closed_loop(
     on_sample: Callable[[dict[str, Any]], None] | None = None,
     progress: bool | Callable[[int, int], None] | None = None,
     warmup: bool = True,
+    on_precharge: Callable[[float, float], None] | None = None,
 ) -> ClosedLoopResult:
     """Drive ``plant`` with ``controller`` along ``setpoint``.
 
@@ -161,6 +146,9 @@ def simulate_closed_loop(
     warmup : bool
         Compile/load the solver and run it once before the loop so the
         first solve time is not the compile time (default True).
+    on_precharge : callable, optional
+        VC: ``on_precharge(time_s, energy_J)`` once the tank pre-charge has
+        ended, before the first tracking sample is recorded.
 
     Returns
     -------
@@ -173,6 +161,7 @@ def simulate_closed_loop(
         other circuit; plant and controller with different ``Ts``.
     """
     from pneumpc.control.supervisor import TankSupervisor
+    from pneumpc.loop import ControlLoop
 
     Ts = float(plant.params.timing.Ts)
     if (duration_s is None) == (n_steps is None):
@@ -185,40 +174,30 @@ def simulate_closed_loop(
         raise PneumpcConfigError(f"n_steps = {n_steps!r} must be an integer >= 1")
     n_steps = int(n_steps)
     circuit = str(getattr(plant, "circuit", ""))
-    ctrl_circuit = getattr(controller, "circuit", circuit)
-    if ctrl_circuit != circuit:
-        raise PneumpcConfigError(
-            f"{type(controller).__name__} controls the {ctrl_circuit} circuit but the plant is "
-            f"{circuit}; use DVMPC3P with DPCPlant and DVMPC3V with VCPlant"
-        )
-    ctrl_Ts = getattr(controller, "Ts", None)
-    if ctrl_Ts is not None and not math.isclose(float(ctrl_Ts), Ts, rel_tol=1e-12, abs_tol=0.0):
-        raise PneumpcConfigError(
-            f"the controller samples at Ts = {float(ctrl_Ts):g} s but the plant at Ts = {Ts:g} s; "
-            f"build both from the same parameters (timing.Ts)"
-        )
+    check_pairing(controller, circuit, Ts)
     is_vc = circuit == "VC"
     if is_vc and supervisor is None:
         supervisor = TankSupervisor(plant.params.tank)
-    yd_of = _setpoint_fn(setpoint, Ts)
-    W = int(controller.window_length)
-    offsets = np.arange(W) * Ts
+    loop = ControlLoop(controller, setpoint, n_steps=n_steps, Ts=Ts, circuit=circuit,
+                       supervisor=supervisor)
 
-    if warmup and hasattr(controller, "warmup"):
-        controller.warmup()
+    if warmup:
+        loop.warmup()
     meas = plant.reset()          # plant and controller start from their initial state
-    controller.reset()
+    loop.start()
 
     init_time, init_energy = 0.0, 0.0
+    e_pre = plant.energy()["system"] if is_vc else 0.0
+    cmd = loop.decide(meas)
+    while cmd.phase == "precharge":
+        # M1 with the pump on until the measured tank pressure reaches the target; the
+        # controller is shown each command (ControlLoop, D-C2)
+        meas = plant.step(cmd.mode, cmd.pump_on)
+        cmd = loop.decide(meas)
     if is_vc:
-        # the controller sees the pre-charge commands (M1, pump on): its ARX input and
-        # speed histories and the pump switch it predicts as committed over the first d
-        # samples then match the plant's delay line (D-C2)
-        observe = getattr(controller, "observe", None)
-        pre = supervisor.precharge(plant, meas, on_command=observe)
-        meas = pre.measurement
-        init_time, init_energy = pre.time_s, pre.energy_J
-        supervisor.reset(False)
+        init_time, init_energy = loop.precharge_time_s, plant.energy()["system"] - e_pre
+        if on_precharge is not None:
+            on_precharge(float(init_time), float(init_energy))
     e0 = plant.energy()
     t_offset = plant.time
 
@@ -229,15 +208,13 @@ def simulate_closed_loop(
 
         bar = tqdm(total=n_steps, unit="sample", desc=f"{circuit} closed loop")
     for k in range(n_steps):
-        t = k * Ts
-        pump_on = bool(supervisor.update(meas.pt)) if is_vc else False
-        window = yd_of(t + offsets)
-        mode = int(controller.step(meas, window, pump_on=pump_on))
-        info = getattr(controller, "last_solve", None)
+        if k > 0:
+            cmd = loop.decide(meas)
+        mode, pump_on, info = cmd.mode, cmd.pump_on, cmd.info
         truth = plant.true_state()
         e = plant.energy()
         row = {
-            "t_s": t, "yd_m": float(window[0]), "y_m": float(meas.y),
+            "t_s": k * Ts, "yd_m": cmd.yd, "y_m": float(meas.y),
             "y_true_m": float(truth["y"]), "v_true_m_s": float(truth["v"]),
             "pa_Pa": float(meas.pa), "pb_Pa": float(meas.pb),
             "pt_Pa": float(meas.pt) if is_vc else math.nan,
@@ -262,6 +239,33 @@ def simulate_closed_loop(
     e_end = plant.energy()
     data = {c: np.asarray(cols[c], dtype=np.int64 if c in _INT_COLS else
                           (str if c == "fallback" else np.float64)) for c in COLUMNS}
+    return ClosedLoopResult(
+        data=data, circuit=circuit, Ts=Ts, init_time_s=init_time, init_energy_J=init_energy,
+        energy_J={k: e_end[k] - e0[k] for k in e_end},
+        config=result_config(controller, circuit, n_steps, Ts, t_offset),
+    )
+
+
+def check_pairing(controller: Any, circuit: str, Ts: float) -> None:
+    """Raise :class:`PneumpcConfigError` if ``controller`` is for the other circuit or
+    samples at another ``Ts`` [s] than the plant or rig."""
+    ctrl_circuit = getattr(controller, "circuit", circuit)
+    if ctrl_circuit != circuit:
+        raise PneumpcConfigError(
+            f"{type(controller).__name__} controls the {ctrl_circuit} circuit but the plant is "
+            f"{circuit}; use DVMPC3P with DPCPlant and DVMPC3V with VCPlant"
+        )
+    ctrl_Ts = getattr(controller, "Ts", None)
+    if ctrl_Ts is not None and not math.isclose(float(ctrl_Ts), Ts, rel_tol=1e-12, abs_tol=0.0):
+        raise PneumpcConfigError(
+            f"the controller samples at Ts = {float(ctrl_Ts):g} s but the plant at Ts = {Ts:g} s; "
+            f"build both from the same parameters (timing.Ts)"
+        )
+
+
+def result_config(controller: Any, circuit: str, n_steps: int, Ts: float,
+                  t_offset: float) -> dict[str, Any]:
+    """The ``config`` of a :class:`ClosedLoopResult`: circuit, controller class, its settings."""
     cfg: dict[str, Any] = {
         "circuit": circuit, "controller": type(controller).__name__,
         "n_steps": n_steps, "Ts": Ts, "plant_time_at_start_s": t_offset,
@@ -271,7 +275,4 @@ def simulate_closed_loop(
         cfg.update(ccfg.to_dict())
     if hasattr(controller, "d"):
         cfg["delay_samples"] = int(controller.d)
-    return ClosedLoopResult(
-        data=data, circuit=circuit, Ts=Ts, init_time_s=init_time, init_energy_J=init_energy,
-        energy_J={k: e_end[k] - e0[k] for k in e_end}, config=cfg,
-    )
+    return cfg

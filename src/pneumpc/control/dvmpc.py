@@ -25,14 +25,12 @@ from pneumpc.control.predict_nb import acceleration_at
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.params import DEFAULT_PARAMS, SystemParams
-from pneumpc.plant.base import Measurement
+from pneumpc.signals import Y_MARGIN_M, Measurement, check_measurement
 
 __all__ = ["SolveInfo", "DVMPCController", "DVMPC3P", "DVMPC3V"]
 
-# plausibility limits of a measurement; outside them the sample falls back to M1
-_P_RANGE_PA = (1e3, 2e6)
-_Y_MARGIN_M = 0.01
-_N_LIMIT_RPM = 2e4
+# plausibility limits of a measurement (pneumpc.signals); outside them the sample falls back to M1
+_Y_MARGIN_M = Y_MARGIN_M
 
 
 @dataclass(frozen=True)
@@ -260,27 +258,10 @@ class DVMPCController:
         return win
 
     def _check(self, meas: Measurement) -> str:
-        missing = [f for f in ("y", "pa", "pb", "pt", "n_a", "n_b") if not hasattr(meas, f)]
-        if missing:
-            return (f"bad measurement: {type(meas).__name__} {meas!r:.40} has no "
-                    f"{', '.join(missing)}")
+        # the shared plausibility check (pneumpc.signals, SPEC 13: baselines and the rig reuse it)
         g = self.params.geometry
-        checks = [("y", meas.y, g.y_min - _Y_MARGIN_M, g.y_max + _Y_MARGIN_M),
-                  ("pa", meas.pa, *_P_RANGE_PA), ("pb", meas.pb, *_P_RANGE_PA),
-                  ("n_a", meas.n_a, -_N_LIMIT_RPM, _N_LIMIT_RPM),
-                  ("n_b", meas.n_b, -_N_LIMIT_RPM, _N_LIMIT_RPM)]
-        if self._circuit_code == L.VC:
-            checks.append(("pt", meas.pt, *_P_RANGE_PA))
-        for name, value, lo, hi in checks:
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                return f"bad measurement: {name}={value!r} is not a number"
-            if not math.isfinite(v):
-                return f"bad measurement: {name}={v} is not finite"
-            if not lo <= v <= hi:
-                return f"bad measurement: {name}={v:g} outside the plausible range [{lo:g}, {hi:g}]"
-        return ""
+        return check_measurement(meas, y_min=g.y_min, y_max=g.y_max,
+                                 has_tank=self._circuit_code == L.VC)
 
     def _clamp_y(self, y: float) -> float:
         g = self.params.geometry

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from pneumpc.errors import SimulationError
 from pneumpc.params import DEFAULT_PARAMS, TankSupervisor as TankSupervisorParams
-from pneumpc.plant.base import Measurement, Plant
+from pneumpc.signals import Measurement
+
+if TYPE_CHECKING:  # the supervisor needs no simulator at run time (DESIGN 1)
+    from pneumpc.plant.base import Plant
 
 __all__ = ["TankSupervisor", "PrechargeResult"]
 
@@ -71,7 +74,7 @@ class TankSupervisor:
                 self.pump_on = False
         return self.pump_on
 
-    def precharge(self, plant: Plant, meas: Measurement,
+    def precharge(self, plant: "Plant", meas: Measurement,
                   on_command: Callable[[Measurement, int, bool], None] | None = None
                   ) -> PrechargeResult:
         """Step ``plant`` with M1 and the pump on until the measured tank

@@ -59,14 +59,6 @@ def build_closed_loop(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None
     from pneumpc.closedloop import simulate_closed_loop
 
     plant, controller, supervisor, setpoint = make_parts(cfg)
-    if supervisor is not None and on_precharge is not None:
-        precharge = supervisor.precharge
-
-        def precharge_and_report(*args: Any, **kwargs: Any) -> Any:
-            pre = precharge(*args, **kwargs)
-            on_precharge(float(pre.time_s), float(pre.energy_J))
-            return pre
-
-        supervisor.precharge = precharge_and_report  # type: ignore[method-assign]
     return simulate_closed_loop(plant, controller, setpoint, n_steps=cfg.n_steps,
-                                supervisor=supervisor, on_sample=on_sample)
+                                supervisor=supervisor, on_sample=on_sample,
+                                on_precharge=on_precharge if supervisor is not None else None)

@@ -14,39 +14,12 @@ Implementations: :class:`pneumpc.plant.DPCPlant`, :class:`pneumpc.plant.VCPlant`
 from __future__ import annotations
 
 import abc
-from dataclasses import dataclass
 from typing import ClassVar
 
 from pneumpc.params import SystemParams
+from pneumpc.signals import Measurement  # defined in the neutral module (SPEC 13)
 
 __all__ = ["Measurement", "Plant"]
-
-
-@dataclass(frozen=True, slots=True)
-class Measurement:
-    """What the controller reads at one sample (SPEC 3).
-
-    Attributes
-    ----------
-    t : float
-        Sample time [s].
-    y : float
-        Carriage position, encoder-quantised [m].
-    pa, pb : float
-        Chamber pressures after the 5 Hz RC filters [Pa, absolute].
-    pt : float
-        Tank pressure [Pa, absolute]; NaN for DPC (no tank).
-    n_a, n_b : float
-        Motor speeds of pumps A and B [RPM].
-    """
-
-    t: float
-    y: float
-    pa: float
-    pb: float
-    pt: float
-    n_a: float
-    n_b: float
 
 
 class Plant(abc.ABC):
