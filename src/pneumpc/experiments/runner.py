@@ -41,7 +41,8 @@ from pneumpc.experiments.config import (
 from pneumpc.experiments.metrics import compute_metrics
 from pneumpc.experiments.records import RunRecorder, prepare_run_dir
 
-__all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable"]
+__all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable",
+           "run_metrics"]
 
 ProgressFn = Callable[[int, int], None]
 
@@ -219,7 +220,7 @@ def run_experiment(
     df.to_parquet(run_dir / "timeseries.parquet", index=False)  # the result is authoritative
     if csv:
         df.to_csv(run_dir / "timeseries.csv", index=False)
-    metrics = _metrics(cfg, df, result)
+    metrics = run_metrics(cfg, df, result)
     metrics.update(
         complete=True,
         status="complete",
@@ -237,8 +238,14 @@ def run_experiment(
     return RunOutcome(cfg, run_dir, "complete", metrics, df, wall)
 
 
-def _metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
-             precharge: dict[str, float] | None = None) -> dict[str, Any]:
+def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
+                precharge: dict[str, float] | None = None) -> dict[str, Any]:
+    """The SPEC 7 / 10.3 metrics of a recorded run of ``cfg`` (what metrics.json holds,
+    before the status and configuration keys are added).
+
+    ``result`` (a ``ClosedLoopResult``) or ``precharge`` supply the VC
+    pre-charge time and energy.
+    """
     pre = precharge or {}
     init_t = float(getattr(result, "init_time_s", pre.get("init_time_s", 0.0)) or 0.0)
     init_e = float(getattr(result, "init_energy_J", pre.get("init_energy_J", 0.0)) or 0.0)
@@ -270,7 +277,7 @@ def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, rea
     try:
         if len(df) < 2:
             return
-        m = _metrics(cfg, df, precharge=precharge)
+        m = run_metrics(cfg, df, precharge=precharge)
         m.update(complete=False, status=status, reason=reason,
                  config=config_to_dict(cfg), pneumpc_version=__version__)
         write_json(run_dir / "metrics.json", m)

@@ -1,0 +1,93 @@
+"""``pneumpc study run`` and ``pneumpc study tune`` (SPEC 12).
+
+Bad files, keys, values, output folders and schedulers raise
+:class:`~pneumpc.errors.PneumpcConfigError` / :class:`~pneumpc.errors.PneumpcInputError`
+before anything runs (exit status 2); Ctrl-C stops cleanly, keeps every
+finished run and exits with 130.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from pneumpc.cli.run import _sigterm_as_interrupt
+
+__all__ = ["study"]
+
+_WORKERS = click.option("--workers", type=int, default=None,
+                        help="Local Dask worker processes (one thread each); default: one per core.")
+_SCHED = click.option("--scheduler", default=None, metavar="ADDRESS",
+                      help="Use an existing Dask cluster, e.g. tcp://127.0.0.1:8786 "
+                           "(started with `dask scheduler` and `dask worker`).")
+_QUIET = click.option("--quiet", is_flag=True, help="No progress bar.")
+
+
+@click.group()
+def study() -> None:
+    """Sweeps, Latin-hypercube samples and multi-objective tuning on Dask (SPEC 12)."""
+
+
+def _finish(summary: dict, out: Path, what: str) -> None:
+    keys = ("runs", "new_runs", "reused", "failed", "wall_time_s") if what == "run" else (
+        "trials", "new_trials", "failed", "feasible", "pareto", "wall_time_s")
+    click.echo(json.dumps({k: summary.get(k) for k in keys}))
+    click.echo(f"results: {out / ('results.parquet' if what == 'run' else 'trials.parquet')}, "
+               f"{out / 'pareto.csv'}, {out / 'report.html'}", err=True)
+
+
+@study.command("run")
+@click.argument("study_file", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Study folder (resumed if it holds this study).")
+@_WORKERS
+@_SCHED
+@_QUIET
+def run_cmd(study_file: Path, out: Path, workers: int | None, scheduler: str | None,
+            quiet: bool) -> None:
+    """Run every configuration of STUDY_FILE (grid x Latin hypercube); resumable."""
+    from pneumpc.studies.run import run_study
+    from pneumpc.studies.spec import load_study
+
+    spec = load_study(study_file)
+    try:
+        with _sigterm_as_interrupt():
+            res = run_study(spec, out, workers=workers, scheduler=scheduler, progress=not quiet)
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: every finished run is kept in {out}; run the same command "
+                   "again to resume", err=True)
+        sys.exit(130)
+    _finish(res.summary, out, "run")
+    if res.summary.get("failed"):
+        click.echo(f"{res.summary['failed']} run(s) failed; their errors are in results.parquet "
+                   "(column 'error') and in their metrics.json", err=True)
+
+
+@study.command("tune")
+@click.argument("tune_file", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Tuning folder (the Optuna journal in it makes a tune resumable).")
+@click.option("--trials", type=click.IntRange(min=1), required=True,
+              help="Total number of trials (a resumed tune runs only the missing ones).")
+@_WORKERS
+@_SCHED
+@_QUIET
+def tune_cmd(tune_file: Path, out: Path, trials: int, workers: int | None,
+             scheduler: str | None, quiet: bool) -> None:
+    """Multi-objective Optuna search of TUNE_FILE's keys, trials on Dask; resumable."""
+    from pneumpc.studies.spec import load_tune
+    from pneumpc.studies.tune import tune_study
+
+    spec = load_tune(tune_file)
+    try:
+        with _sigterm_as_interrupt():
+            res = tune_study(spec, out, trials=trials, workers=workers, scheduler=scheduler,
+                             progress=not quiet)
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: every finished trial is kept in {out}; run the same command "
+                   "again to resume", err=True)
+        sys.exit(130)
+    _finish(res.summary, out, "tune")
