@@ -94,7 +94,7 @@ def test_overrides():
         ("params.geometry.M", "-2", r"M.*> 0"),
         ("n_patterns", "-1", r"n_patterns"),
         ("foo", "1", r"unknown key 'foo'.*n_patterns"),
-        ("bogus.x", "1", r"controller, plant, params, metrics"),
+        ("bogus.x", "1", r"controller, plant, params, model, metrics"),
         ("metrics.settle_samples", "1", r"settle_samples"),
     ],
 )

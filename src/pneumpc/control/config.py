@@ -15,6 +15,8 @@ from pneumpc.errors import PneumpcConfigError
 __all__ = ["DVMPCConfig", "PTESTS", "VTESTS", "preset"]
 
 _SOLVER_NAMES = ("bnb", "exhaustive", "oracle")
+#: forms of the pump-speed model inside the prediction (docs/fidelity.md, D-V2)
+PUMP_MODELS = ("arx", "arx-command", "lag", "setpoint")
 #: largest accepted weight: every stage cost and every partial sum over a horizon must stay
 #: far from float overflow (1.8e308) -- a weight near it turns finite energies into +inf
 #: costs and erases the ordering the solvers compare (D-C7)
@@ -60,6 +62,22 @@ class DVMPCConfig:
         prediction from pressures with the sensors' first-order RC filter
         (corner ``timing.pressure_filter_hz``) inverted,
         ``p = (p_meas[k] - a p_meas[k-1]) / (1 - a)``, ``a = exp(-2 pi f Ts)``.
+    pump_model : {"arx", "arx-command", "lag", "setpoint"}
+        Pump-speed model of the prediction (SPEC 2.6, 5.2 step 4, 5.3
+        [revised]; docs/fidelity.md). ``"arx"`` (the literal reading): the
+        printed ARX fed with the pump command in force, so its delay stacks
+        on the actuation delay ``d``. ``"arx-command"``: the same ARX with its
+        delay counted from the command (``max(1, delay - d)`` samples after the
+        command is in force). ``"lag"``: a first-order lag of time constant
+        ``pump_tau_s``, ``pump_delay`` samples after the command is in force,
+        unit gain. ``"setpoint"``: the speed equals the setpoint
+        ``pump_delay`` samples after the command is in force.
+    pump_tau_s : float
+        Time constant of the ``"lag"`` pump model [s], > 0.
+    pump_delay : int
+        Dead time of the ``"lag"`` and ``"setpoint"`` pump models after the
+        command is in force [samples], >= 1 (the speed used over an interval
+        is the one at its start).
 
     Costs are in metres and joules (SPEC 5.3): the cost is in m^2 (``e^2``),
     so the weights carry the units above; the source quotes them as numbers.
@@ -76,6 +94,9 @@ class DVMPCConfig:
     solver: str = "bnb"
     delay: int | None = None
     sensor_lag_compensation: bool = False
+    pump_model: str = "arx"
+    pump_tau_s: float = 0.05
+    pump_delay: int = 1
 
     def __post_init__(self) -> None:
         from pneumpc.control.solvers import SOLVERS
@@ -127,6 +148,22 @@ class DVMPCConfig:
         if not isinstance(self.sensor_lag_compensation, bool):
             raise PneumpcConfigError(
                 f"sensor_lag_compensation = {self.sensor_lag_compensation!r} must be True or False")
+        if not isinstance(self.pump_model, str) or self.pump_model not in PUMP_MODELS:
+            raise PneumpcConfigError(
+                f"pump_model = {self.pump_model!r} is unknown; give one of "
+                f"{', '.join(map(repr, PUMP_MODELS))} (docs/fidelity.md)")
+        tau = self.pump_tau_s
+        if (isinstance(tau, (bool, np.bool_)) or not isinstance(tau, numbers.Real)
+                or not math.isfinite(tau) or not 1e-4 <= tau <= 10.0):
+            raise PneumpcConfigError(
+                f"pump_tau_s = {tau!r} must be a time constant in seconds within [1e-4, 10] "
+                f"(the published motor settles in about 0.5 s, SPEC 2.6)")
+        object.__setattr__(self, "pump_tau_s", float(tau))
+        if not _is_int(self.pump_delay) or not 1 <= self.pump_delay <= 6:
+            raise PneumpcConfigError(
+                f"pump_delay = {self.pump_delay!r} must be an integer 1..6 [samples after the "
+                f"pump command is in force]")
+        object.__setattr__(self, "pump_delay", int(self.pump_delay))
         if self.delay is not None:
             if not _is_int(self.delay) or self.delay < 0:
                 raise PneumpcConfigError(f"delay = {self.delay!r} must be None or an integer >= 0")

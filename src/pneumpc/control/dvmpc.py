@@ -21,6 +21,7 @@ import numpy as np
 
 from pneumpc.control import layout as L
 from pneumpc.control.config import DVMPCConfig
+from pneumpc.control.pump_model import prediction_params
 from pneumpc.control.predict_nb import acceleration_at
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
@@ -98,10 +99,13 @@ class DVMPCController:
                 f"{', '.join(self._weights)} (SPEC 5.3)"
             )
         self.config = config
+        self.d = params.timing.delay if config.delay is None else config.delay
+        # the pump-speed model of the prediction (config.pump_model, docs/fidelity.md)
+        params = prediction_params(params, config.pump_model, self.d, config.pump_tau_s,
+                                   config.pump_delay)
         self.params = params
         self.mp = L.model_array(params)
         self.Ts = params.timing.Ts
-        self.d = params.timing.delay if config.delay is None else config.delay
         self.solver: Solver = SOLVERS[config.solver](self.mp, params)
         Np = config.Np
         i = np.arange(1, Np + 1, dtype=np.float64)

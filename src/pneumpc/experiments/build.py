@@ -4,10 +4,14 @@ The one place that knows which classes an :class:`ExperimentConfig` maps to:
 
 * plant: :func:`pneumpc.plant.make_plant` (``DPCPlant`` / ``VCPlant``) with
   ``cfg.params`` and ``cfg.plant``; measurement noise seeded with ``cfg.seed``;
-* controller: :class:`pneumpc.control.DVMPC3P` (DPC) or
-  :class:`pneumpc.control.DVMPC3V` (VC) with ``cfg.controller`` and the same
-  ``cfg.params`` (the prediction model and the plant share parameters, never
-  state);
+* controller (by ``controller.kind``): SMC / PID baselines
+  (:class:`pneumpc.control.smc.SlidingModeController`,
+  :class:`pneumpc.control.pid.PIDPWMController`, SPEC 14) on either circuit, or
+  :class:`pneumpc.control.DVMPC3P` (DPC) or
+  :class:`pneumpc.control.DVMPC3V` (VC) with ``cfg.controller`` and
+  ``cfg.model_params`` (``cfg.params`` with the ``model.*`` overrides: the
+  prediction model and the plant share parameters unless told otherwise,
+  never state);
 * VC: :class:`pneumpc.control.TankSupervisor` with ``cfg.params.tank``
   (pre-charge, then the 150/200 kPa hysteresis during tracking);
 * setpoint: :func:`pneumpc.experiments.trajectory.standard_setpoint` with
@@ -23,7 +27,7 @@ from __future__ import annotations
 import functools
 from typing import Any, Callable
 
-from pneumpc.experiments.config import ExperimentConfig
+from pneumpc.experiments.config import ExperimentConfig, controller_kind
 from pneumpc.experiments.trajectory import standard_setpoint
 
 __all__ = ["build_closed_loop", "make_parts"]
@@ -37,8 +41,16 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
     plant = make_plant(cfg.circuit, cfg.params, cfg.plant)
     # the closed loop resets the plant without arguments; seed the noise through it
     plant.reset = functools.partial(type(plant).reset, plant, seed=cfg.seed)  # type: ignore[method-assign]
-    ctrl_cls = DVMPC3P if cfg.circuit == "DPC" else DVMPC3V
-    controller = ctrl_cls(cfg.controller, cfg.params)
+    kind = controller_kind(cfg.controller)  # the tagged controller choice (SPEC 5, 14)
+    if kind == "dvmpc":
+        ctrl_cls = DVMPC3P if cfg.circuit == "DPC" else DVMPC3V
+        controller = ctrl_cls(cfg.controller, cfg.model_params)  # model.* overrides: controller only
+    else:
+        from pneumpc.control.pid import PIDPWMController
+        from pneumpc.control.smc import SlidingModeController
+
+        base_cls = SlidingModeController if kind == "smc" else PIDPWMController
+        controller = base_cls(cfg.controller, cfg.model_params, cfg.circuit)
     supervisor = TankSupervisor(cfg.params.tank) if cfg.circuit == "VC" else None
     n = cfg.n_patterns
 

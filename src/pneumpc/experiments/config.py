@@ -12,13 +12,25 @@ copies one and changes it with dotted keys, exactly what
 
 Keys (see :func:`allowed_keys`):
 
-* top level: ``n_patterns``, ``seed`` (measurement noise), ``init_in_totals``
+* top level: ``variant`` (``"rig"``, the default, or ``"literal"``: see
+  :mod:`pneumpc.experiments.variants`; applied before every other key),
+  ``n_patterns``, ``seed`` (measurement noise), ``init_in_totals``
   (VC: count the tank pre-charge in the energy totals);
-* ``controller.*``: :class:`pneumpc.control.config.DVMPCConfig` fields
-  (``Nm``, ``Ndelta``, the weights, ``solver``; ``Np`` follows ``Nm * Ndelta``);
+* ``controller.*``: the fields of whichever controller the experiment has
+  (a tagged choice, :data:`CONTROLLER_KINDS`): ``controller.kind`` is
+  ``"dvmpc"`` (:class:`pneumpc.control.config.DVMPCConfig`: ``Nm``,
+  ``Ndelta``, the weights, ``solver``; ``Np`` follows ``Nm * Ndelta``),
+  ``"smc"`` (:class:`pneumpc.control.smc.SMCConfig`) or ``"pid"``
+  (:class:`pneumpc.control.pid.PIDConfig`), SPEC 14. Setting
+  ``controller.kind`` to another kind starts from that kind's defaults; it
+  is applied before the other ``controller.*`` keys;
 * ``plant.*``: :class:`pneumpc.plant.options.PlantOptions` fields;
 * ``params.*``: :class:`pneumpc.params.SystemParams`, dotted
-  (``params.geometry.M``);
+  (``params.geometry.M``): the rig, i.e. the plant and, by default, the
+  controller's model of it;
+* ``model.*``: the same dotted keys as ``params.*``, applied to the
+  controller's prediction model only (SPEC 10.2): ``model.pumps.A.arx.a``
+  changes what the controller predicts, not the rig;
 * ``metrics.*``: :class:`pneumpc.experiments.metrics.MetricRules` fields.
 
 Values are TOML literals (``2.0``, ``true``, ``"hold"``, ``[1, 2]``). An
@@ -30,6 +42,7 @@ allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import tomllib
@@ -40,6 +53,8 @@ from typing import Any, Mapping
 import tomli_w
 
 from pneumpc.control.config import DVMPCConfig
+from pneumpc.control.pid import PIDConfig
+from pneumpc.control.smc import SMCConfig
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
@@ -55,17 +70,33 @@ __all__ = [
     "config_to_dict",
     "config_to_toml",
     "config_fingerprint",
+    "source_fingerprint",
     "allowed_keys",
+    "CONTROLLER_KINDS",
+    "controller_kind",
 ]
 
-TOP_LEVEL_KEYS = ("n_patterns", "seed", "init_in_totals")
-SECTIONS = ("controller", "plant", "params", "metrics")
+TOP_LEVEL_KEYS = ("variant", "n_patterns", "seed", "init_in_totals")
+SECTIONS = ("controller", "plant", "params", "model", "metrics")
 
 
 #: The controller section is the controllers' own validated dataclass
 #: (:class:`pneumpc.control.config.DVMPCConfig`); ``Np`` is re-derived from
 #: ``Nm * Ndelta`` whenever either changes.
 ControllerSettings = DVMPCConfig
+
+#: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
+CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig}
+
+
+def controller_kind(controller: Any) -> str:
+    """``"dvmpc"``, ``"smc"`` or ``"pid"`` for a controller settings object."""
+    for kind, cls in CONTROLLER_KINDS.items():
+        if isinstance(controller, cls):
+            return kind
+    raise PneumpcConfigError(
+        f"controller must be one of {', '.join(c.__name__ for c in CONTROLLER_KINDS.values())}, "
+        f"got {type(controller).__name__}")
 
 
 @dataclass(frozen=True)
@@ -82,7 +113,7 @@ class ExperimentConfig:
         What the experiment is and where it comes from.
     n_patterns : int
         Cycloidal patterns of the setpoint (2 for the 7.5 s tests).
-    controller : DVMPCConfig
+    controller : DVMPCConfig, SMCConfig or PIDConfig
         DVMPC settings (Nm, Ndelta, weights, solver).
     plant : PlantOptions
         Simulator options (noise, leakage, mismatch knobs).
@@ -92,6 +123,13 @@ class ExperimentConfig:
         Thresholds of the SSE flags and settling rules.
     seed : int
         Seed of the measurement noise.
+    variant : str
+        ``"rig"`` or ``"literal"``: the reading of the source this
+        configuration started from (:mod:`pneumpc.experiments.variants`).
+    model : tuple of (str, value)
+        Overrides of the controller's copy of ``params`` (dotted
+        :class:`~pneumpc.params.SystemParams` keys, in order); the plant
+        keeps ``params``.
     init_in_totals : bool
         VC: count the pre-charge energy in the pump/system totals (short
         tests, SPEC 7) or report it only separately (the long test).
@@ -105,11 +143,13 @@ class ExperimentConfig:
     circuit: str
     description: str
     n_patterns: int
-    controller: DVMPCConfig
+    controller: DVMPCConfig | SMCConfig | PIDConfig
     plant: PlantOptions = field(default_factory=PlantOptions)
     params: SystemParams = DEFAULT_PARAMS
     metrics: MetricRules = field(default_factory=MetricRules)
     seed: int = 0
+    variant: str = "literal"
+    model: tuple[tuple[str, Any], ...] = ()
     init_in_totals: bool = True
     long: bool = False
     overrides: tuple[str, ...] = ()
@@ -122,9 +162,24 @@ class ExperimentConfig:
             raise PneumpcConfigError(f"n_patterns = {n!r} is not allowed: it must be an integer in 0..1000")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise PneumpcConfigError(f"seed = {self.seed!r} is not allowed: it must be an integer >= 0")
+        from pneumpc.experiments.variants import VARIANTS
+
+        if self.variant not in VARIANTS:
+            raise PneumpcConfigError(
+                f"variant = {self.variant!r} is unknown; choose one of "
+                f"{', '.join(map(repr, VARIANTS))} (SPEC 10.2)")
         for name in ("init_in_totals", "long"):
             if not isinstance(getattr(self, name), bool):
                 raise PneumpcConfigError(f"{name} = {getattr(self, name)!r} must be true or false")
+        controller_kind(self.controller)  # a known controller kind
+        check = getattr(self.controller, "check_timing", None)
+        if check is not None:  # e.g. a PWM period that is not a whole number of samples
+            check(self.params.timing.Ts)
+
+    @property
+    def model_params(self) -> SystemParams:
+        """The controller's prediction-model parameters: ``params`` with ``model`` applied."""
+        return with_overrides(self.params, dict(self.model)) if self.model else self.params
 
     @property
     def duration_s(self) -> float:
@@ -199,12 +254,13 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     """Every key ``--set`` accepts, dotted (``params`` keys listed by section)."""
     cfg = cfg or ExperimentConfig("x", "DPC", "", 2, DVMPCConfig())
     keys = list(TOP_LEVEL_KEYS)
-    keys += [f"controller.{f.name}" for f in fields(cfg.controller)]
+    keys += ["controller.kind"] + [f"controller.{f.name}" for f in fields(cfg.controller)]
     keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
     keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
+    keys += [f"model.{r['key']}" for r in field_info(cfg.params)]
     return keys
 
 
@@ -229,10 +285,31 @@ def _apply_one(cfg: ExperimentConfig, key: str, value: Any) -> ExperimentConfig:
         except PneumpcConfigError as exc:
             raise PneumpcConfigError(f"{key}: {exc}") from None
         return dataclasses.replace(cfg, params=params)
+    if head == "model":
+        sub = ".".join(parts[1:])
+        model = tuple((k, v) for k, v in cfg.model if k != sub) + ((sub, _freeze(value)),)
+        try:  # validated against the rig's parameters, as the controller will see them
+            with_overrides(cfg.params, dict(model))
+        except PneumpcConfigError as exc:
+            raise PneumpcConfigError(f"{key}: {exc}") from None
+        return dataclasses.replace(cfg, model=model)
     if len(parts) != 2:
         raise PneumpcConfigError(f"unknown key {key!r}; {head} keys have one level: {head}.NAME")
+    if head == "controller" and parts[1] == "kind":
+        if not isinstance(value, str) or value not in CONTROLLER_KINDS:
+            raise PneumpcConfigError(
+                f"{key} = {value!r} is not allowed: choose one of "
+                f"{', '.join(map(repr, CONTROLLER_KINDS))} (SPEC 5, 14)")
+        if value == controller_kind(cfg.controller):
+            return cfg
+        return dataclasses.replace(cfg, controller=CONTROLLER_KINDS[value]())
     new = _replace_leaf(getattr(cfg, head), parts[1], value, key, head)
     return dataclasses.replace(cfg, **{head: new})
+
+
+def _freeze(value: Any) -> Any:
+    """Lists as tuples, so a configuration stays hashable and comparable."""
+    return tuple(_freeze(v) for v in value) if isinstance(value, (list, tuple)) else value
 
 
 def apply_overrides(cfg: ExperimentConfig, overrides: Mapping[str, Any]) -> ExperimentConfig:
@@ -240,10 +317,25 @@ def apply_overrides(cfg: ExperimentConfig, overrides: Mapping[str, Any]) -> Expe
 
     String values are parsed as TOML literals (so ``"5"`` becomes 5 and
     ``"true"`` becomes True); a string that is not a TOML literal stays a
-    string.
+    string. A ``variant`` key is applied first, wherever it stands: it sets
+    every key of that reading (:mod:`pneumpc.experiments.variants`), and the
+    other keys then change the result.
     """
     done = list(cfg.overrides)
-    for key, raw in overrides.items():
+    items = list(overrides.items())
+    items.sort(key=lambda kv: str(kv[0]).strip() != "variant")  # stable: variant first
+    # then the controller kind, so its fields validate against the chosen kind's dataclass
+    items.sort(key=lambda kv: str(kv[0]).strip() not in ("variant", "controller.kind"))
+    for key, raw in items:
+        if str(key).strip() == "variant":
+            from pneumpc.experiments.variants import apply_variant
+
+            value = _parse_literal(raw) if isinstance(raw, str) else raw
+            new = apply_variant(cfg, value)
+            if new != cfg:
+                done.append(f"variant={value}")
+            cfg = new
+            continue
         value = _parse_literal(raw) if isinstance(raw, str) else raw
         new = _apply_one(cfg, str(key), value)
         if new != cfg:  # record only what changed (a full config file repeats every default)
@@ -317,10 +409,12 @@ def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
         "n_patterns": cfg.n_patterns,
         "seed": cfg.seed,
         "init_in_totals": cfg.init_in_totals,
-        "controller": params_to_dict(cfg.controller),
+        "variant": cfg.variant,
+        "controller": {"kind": controller_kind(cfg.controller), **params_to_dict(cfg.controller)},
         "plant": params_to_dict(cfg.plant),
         "metrics": params_to_dict(cfg.metrics),
         "params": params_to_dict(cfg.params),
+        "model": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.model},
     }
 
 
@@ -333,16 +427,43 @@ def config_to_toml(cfg: ExperimentConfig) -> str:
     head = (
         f"# pneumpc experiment {cfg.name} ({cfg.circuit}): {cfg.description}\n"
         f"# Edit and run with: pneumpc run {cfg.name} --config THIS_FILE --out DIR\n"
-        f"# controller Np = Nm * Ndelta = {cfg.controller.Np}\n"
+        + (f"# controller Np = Nm * Ndelta = {cfg.controller.Np}\n"
+           if isinstance(cfg.controller, DVMPCConfig) else "")
     )
     return head + tomli_w.dumps(d)
+
+
+#: package parts that do not shape a run's result (presentation, orchestration)
+_NOT_RESULT_SHAPING = ("cli/", "studies/", "experiments/report.py", "experiments/figures.py",
+                       "experiments/comparison.py")
+
+
+@functools.lru_cache(maxsize=1)
+def source_fingerprint() -> str:
+    """Hash of the package source that shapes run results (every ``.py`` of pneumpc except
+    the command line, the study orchestration and the report/figure code).
+
+    Part of :func:`config_fingerprint`: numba does not notice edits to inlined
+    kernels and the version string changes rarely, so a resumed study or
+    reproduction must compare the code itself (DESIGN 2, SPEC 12).
+    """
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        rel = f.relative_to(root).as_posix()
+        if rel.startswith(_NOT_RESULT_SHAPING):
+            continue
+        h.update(rel.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def config_fingerprint(cfg: ExperimentConfig) -> str:
     """Short hash of everything that changes the run's result (not name/description).
 
-    Includes ``pneumpc.__version__``: a run made by another version of the
-    code is not "the same configuration", so ``reproduce`` never reuses it.
+    Includes ``pneumpc.__version__`` and :func:`source_fingerprint`: a run made
+    by other code is not "the same configuration", so ``reproduce`` and the
+    studies never reuse it.
     """
     from pneumpc._version import __version__
 
@@ -350,5 +471,6 @@ def config_fingerprint(cfg: ExperimentConfig) -> str:
     for k in ("description", "overrides"):
         d.pop(k)
     d["pneumpc_version"] = __version__
+    d["pneumpc_source"] = source_fingerprint()
     blob = json.dumps(d, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]

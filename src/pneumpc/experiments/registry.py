@@ -11,6 +11,8 @@ DPC-long-Nm5       DPC      DPC-long with the PTest5-Nm5 horizon (pneumpc additi
 VC-long-Nm5        VC       VC-long with the VTest6-Nm5 horizon (pneumpc addition)
 PTest5-Nm5/-Nm6    DPC      PTest5 weights, Nm = 5 / 6, Ndelta = 3 (long horizon, SPEC 5.3)
 VTest6-Nm5/-Nm6    VC       VTest6 weights, Nm = 5 / 6, Ndelta = 3
+DPC-SMC, VC-SMC    both     sliding-mode baseline, 7.5 s (SPEC 14; gains: BASELINE_GAINS)
+DPC-PID, VC-PID    both     PID-PWM baseline, 7.5 s (SPEC 14; gains: BASELINE_GAINS)
 =================  =======  ==============================================================
 
 Names are case-insensitive. :func:`get_experiment` returns a frozen
@@ -24,10 +26,13 @@ import dataclasses
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.control.config import preset
+from pneumpc.control.pid import PIDConfig
+from pneumpc.control.smc import SMCConfig
 from pneumpc.experiments.config import ExperimentConfig
+from pneumpc.experiments.variants import DEFAULT_VARIANT, apply_variant
 
 __all__ = ["EXPERIMENTS", "get_experiment", "experiment_names", "QUICK_SET", "FULL_SET",
-           "QUICK_OVERRIDES", "LONG_PAIRS"]
+           "QUICK_OVERRIDES", "LONG_PAIRS", "BASELINE_GAINS", "BASELINES"]
 
 
 def _describe(circuit: str, c) -> str:
@@ -112,8 +117,39 @@ _TABLE += [
              controller={"Nm": 6, "Ndelta": 3}),
 ]
 
-#: every registered experiment, by canonical name, in report order
-EXPERIMENTS: dict[str, ExperimentConfig] = {c.name: c for c in _TABLE}
+#: gains of the baseline controllers (SPEC 14), chosen by the tuning studies
+#: studies/tune-*.toml with one rule for all four (docs/baselines.md); every other
+#: field keeps its SMCConfig / PIDConfig default
+BASELINE_GAINS: dict[str, dict[str, object]] = {
+    "DPC-SMC": dict(lam=25.0, boundary_out=0.04, rest_samples=12, strong_above=0.5),
+    "VC-SMC": dict(lam=15.0, boundary_out=0.06, rest_samples=20, strong_above=3.0),
+    "DPC-PID": dict(Kp=60.0, Kd=3.0, pwm_period_s=0.05),
+    "VC-PID": dict(Kp=60.0, Kd=3.0, pwm_period_s=0.05),
+}
+#: baseline name -> (circuit, kind)
+BASELINES: dict[str, tuple[str, str]] = {
+    "DPC-SMC": ("DPC", "smc"), "VC-SMC": ("VC", "smc"), "DPC-PID": ("DPC", "pid"), "VC-PID": ("VC", "pid"),
+}
+
+
+def _baseline(name: str) -> ExperimentConfig:
+    circuit, kind = BASELINES[name]
+    cls = SMCConfig if kind == "smc" else PIDConfig
+    ctrl = cls(**BASELINE_GAINS[name])
+    what = "sliding-mode control with discrete modes" if kind == "smc" else "PID with PWM valve switching"
+    gains = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in BASELINE_GAINS[name].items())
+    return ExperimentConfig(
+        name=name, circuit=circuit, n_patterns=2, controller=ctrl, init_in_totals=circuit == "VC",
+        description=f"{circuit}, baseline {what}, {gains} (SPEC 14, docs/baselines.md)",
+    )
+
+
+_TABLE += [_baseline(n) for n in BASELINES]
+
+#: every registered experiment, by canonical name, in report order, in the default
+#: reading of the source (``variant = "rig"``, :mod:`pneumpc.experiments.variants`)
+EXPERIMENTS: dict[str, ExperimentConfig] = {
+    c.name: apply_variant(c, DEFAULT_VARIANT) for c in _TABLE}
 
 #: what ``pneumpc reproduce`` runs
 FULL_SET: tuple[str, ...] = tuple(EXPERIMENTS)

@@ -61,6 +61,11 @@ class PlantOptions:
     mass_scale: float = _p(1.0, "-", "assumed", "mismatch: factor on the moving mass M")
     valve_conductance_scale: float = _p(1.0, "-", "assumed",
                                         "mismatch: factor on the four valves' conductances")
+    pump_command_path: str = _p("stacked", "-", "assumed",
+                                "how the actuation delay applies to the pump speed setpoint: "
+                                "'stacked' (through the valves' delay line, then the ARX delay; "
+                                "literal) or 'direct' (the ARX delay counted from the command, "
+                                "D-V1)")
 
     def __post_init__(self) -> None:
         _positive(self, "sub_step_s", "pump_flow_scale", "mass_scale",
@@ -70,6 +75,8 @@ class PlantOptions:
         if self.sub_step_s > 1e-3 * (1 + 1e-12):
             _fail(self, "sub_step_s", self.sub_step_s,
                   "the plant integrates at >= 1 kHz (SPEC 4): use a sub-step <= 0.001 s")
+        if self.pump_command_path not in ("stacked", "direct"):
+            _fail(self, "pump_command_path", self.pump_command_path, "use 'stacked' or 'direct'")
         if self.speed_interpolation not in ("linear", "hold"):
             _fail(self, "speed_interpolation", self.speed_interpolation, "use 'linear' or 'hold'")
         cb = _finite(self, "choke_blend")

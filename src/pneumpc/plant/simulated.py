@@ -79,8 +79,16 @@ class SimulatedPlant(Plant):
         # integrate the period, depends on u[k+1], the input of the next period. The
         # actuation delay line knows it (the command is already issued); without one
         # it is not known yet and the model cannot be run causally.
-        if self.delay == 0:
+        # D-V1: the pump setpoint may bypass the valves' delay line ('direct'); the ARX
+        # delay then counts from the command, and its next input is not known yet
+        self._direct = options.pump_command_path == "direct"
+        if self.delay == 0 or self._direct:
             for name in ("A", "B") if self._dpc else ("A",):
+                if getattr(params.pumps, name).arx.delay == 0 and self._direct:
+                    raise PneumpcConfigError(
+                        f"pumps.{name}.arx.delay = 0 cannot be used with "
+                        f"plant.pump_command_path = 'direct': the speed n[k+1] would depend "
+                        f"on the command of t_(k+1); use an ARX delay >= 1 or 'stacked'")
                 if getattr(params.pumps, name).arx.delay == 0:
                     raise PneumpcConfigError(
                         f"pumps.{name}.arx.delay = 0 needs an actuation delay: with "
@@ -269,9 +277,13 @@ class SimulatedPlant(Plant):
         ami, apon = fifo.popleft()
         self._applied = (ami, apon)
         cv1, cv2, ev1, ev2 = _MODE_VALVES_INT[ami]
-        u_a, u_b = self._speed_inputs(ami, apon)
-        # inputs of the next period (head of the delay line), read by an ARX delay of 0
-        u_na, u_nb = self._speed_inputs(*fifo[0]) if fifo else (math.nan, math.nan)
+        if self._direct:  # D-V1: the setpoint acts from the command; the ARX delays it
+            u_a, u_b = self._speed_inputs(mi, pon)
+            u_na, u_nb = math.nan, math.nan
+        else:
+            u_a, u_b = self._speed_inputs(ami, apon)
+            # inputs of the next period (head of the delay line), read by an ARX delay of 0
+            u_na, u_nb = self._speed_inputs(*fifo[0]) if fifo else (math.nan, math.nan)
         x = self._x
         self._x_prev[:] = x
         pk = self._pk

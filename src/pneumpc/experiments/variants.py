@@ -1,0 +1,94 @@
+"""Readings of the source: ``rig`` (the default) and ``literal`` (SPEC 5.3 [revised], 10.2, 11).
+
+The source prints the controller and the component models, but not every
+detail that decides how the published settings behave: how the actuation
+delay stacks on the pump's ARX delay, the form of the pump model inside the
+prediction, dead volumes, payload, leak, noise. The **literal** reading
+takes the printed text at its word (the state of pneumpc 0.1.0); on the twin
+five of the six published DPC settings then stall, which the rig never did
+(SPEC 11). The **rig** reading is the configuration chosen by the fidelity
+study (``studies/fidelity.toml``, ``docs/fidelity.md``) so that the
+published settings behave as they did on the rig. Every key it changes, and
+the source text it rests on, is listed in :data:`RIG_CHANGES` and recorded in
+``docs/decisions.md`` (D-V entries). The published weights and horizons are
+never changed by a variant.
+
+A variant is a bundle of ordinary configuration keys: ``variant = "rig"``
+sets each key of :data:`RIG_CHANGES` to its rig value, ``variant =
+"literal"`` sets the same keys to the literal (0.1.0 default) values. It is
+applied before every other key (so ``--variant literal --set KEY=VALUE``
+changes the literal reading), and it is an ordinary key of studies.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+from pneumpc.errors import PneumpcConfigError
+
+__all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES", "apply_variant", "variant_values", "get_key"]
+
+#: the variants, in the order the report shows them
+VARIANTS: tuple[str, ...] = ("rig", "literal")
+#: what ``pneumpc run`` / ``reproduce`` use when no ``--variant`` is given
+DEFAULT_VARIANT = "rig"
+
+#: the keys the rig reading changes, with their rig values (each one a D-V entry in
+#: docs/decisions.md with the source text it rests on; chosen by studies/fidelity.toml)
+RIG_CHANGES: Mapping[str, Any] = {
+    # D-V1: the pump setpoint reaches the motor driver through the DAQ's analog
+    # output and the ARX was identified from the logged setpoint (SPEC 11, 5.3): its
+    # 2-sample delay is counted from the command, not stacked on the valves' delay
+    "plant.pump_command_path": "direct",
+    # D-V2: the prediction's pump responds as the rig's did ("the initial pump mass
+    # flow was relatively large for small steps", SPEC 11; PTest5/6 left M1 at 0.22 s
+    # with M2): a first-order lag from the command, its time constant from the study
+    "controller.pump_model": "lag",
+    "controller.pump_tau_s": 0.05,
+    "controller.pump_delay": 1,
+}
+
+
+def get_key(cfg: Any, key: str) -> Any:
+    """The value of the dotted configuration ``key`` in ``cfg`` (an ExperimentConfig)."""
+    parts = key.split(".")
+    if parts[0] in ("params", "model"):
+        node: Any = cfg.params
+        if parts[0] == "model":
+            node = cfg.model_params
+        for p in parts[1:]:
+            node = getattr(node, p)
+        return node
+    node = cfg
+    for p in parts:
+        node = getattr(node, p)
+    return node
+
+
+def variant_values(name: str) -> dict[str, Any]:
+    """The keys a variant sets and their values (literal: the pneumpc 0.1.0 defaults)."""
+    if name not in VARIANTS:
+        raise PneumpcConfigError(
+            f"variant = {name!r} is unknown; choose one of {', '.join(map(repr, VARIANTS))} "
+            "(SPEC 10.2: 'rig' reproduces the rig's behaviour, 'literal' the printed reading)")
+    if name == "rig":
+        return dict(RIG_CHANGES)
+    from pneumpc.control.config import DVMPCConfig
+    from pneumpc.experiments.config import ExperimentConfig
+
+    base = ExperimentConfig("literal", "DPC", "", 2, DVMPCConfig())
+    return {k: get_key(base, k) for k in RIG_CHANGES}
+
+
+def apply_variant(cfg: Any, name: Any) -> Any:
+    """``cfg`` with every key of variant ``name`` set, and ``cfg.variant = name``."""
+    from pneumpc.experiments.config import _apply_one
+
+    if not isinstance(name, str):
+        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig' or 'literal'")
+    for key, value in variant_values(name).items():
+        if key.startswith("controller.") and not hasattr(cfg.controller, key.split(".", 1)[1]):
+            continue  # a prediction-model key; the baselines (SPEC 14) predict nothing
+        cfg = _apply_one(cfg, key, value)
+    return dataclasses.replace(cfg, variant=name)
