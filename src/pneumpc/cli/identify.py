@@ -220,6 +220,71 @@ def friction_cmd(data: Path, out: Path, mass: float | None, force_estimate: str,
     _write(out, fit.to_dict(), fit.to_params_dict(), fit, "friction")
 
 
+def _pairs(items: tuple[str, ...], opt: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = str(item).partition("=")
+        if not sep or not key.strip():
+            raise PneumpcInputError(f"{opt} {item!r} is not KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+@identify.command("twin")
+@click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--circuit", required=True, type=click.Choice(["DPC", "VC"], case_sensitive=False),
+              help="Which twin replays the log.")
+@click.option("--fit", "fit_keys", required=True,
+              help="Comma-separated keys to fit, params.* or plant.*, e.g. "
+                   "params.geometry.M,plant.friction_scale,params.geometry.V_a0.")
+@_out_opt
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="The run's config.toml (variant and options of the twin); fitted keys still "
+                   "start at the defaults.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Fixed setting of the twin, e.g. plant.pump_command_path=stacked. Repeatable.")
+@click.option("--bounds", "bounds", multiple=True, metavar="KEY=LO:HI",
+              help="Bounds of a fitted key in SI (default: docs/identification.md). Repeatable.")
+@click.option("--max-nfev", type=click.IntRange(1, 100000), default=None,
+              help="Cap on optimiser evaluations (default 100 per key + 100).")
+def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Path | None,
+             sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None) -> None:
+    """Calibrate the twin to a closed-loop log (SPEC 15).
+
+    LOG is the timeseries.parquet of `pneumpc run` / `pneumpc rig run` or a CSV with the
+    same columns (t_s, y_m, pa_Pa, pb_Pa, mode; VC also pt_Pa, pump_on). The logged
+    commands are replayed through the twin and the --fit keys fitted to the logged
+    position and pressures. Writes params.json (fitted values with uncertainties,
+    residuals per channel), params.toml (the params.* keys: `pneumpc run NAME --params`),
+    config.toml (every fitted key: `pneumpc run NAME --config`) and fit.png.
+    """
+    import tomli_w
+
+    from pneumpc.ident.twin import fit_twin
+
+    bnd: dict[str, tuple[float, float]] = {}
+    for key, text in _pairs(bounds, "--bounds").items():
+        lo, sep, hi = text.partition(":")
+        try:
+            bnd[key] = (float(lo), float(hi))
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise PneumpcInputError(f"--bounds {key}={text!r} must be LO:HI, two numbers, e.g. 0.5:5")
+    fit = fit_twin(log, circuit.upper(), fit_keys, config=config_file, overrides=_pairs(sets, "--set"),
+                   bounds=bnd, max_nfev=max_nfev)
+    for k in fit.keys:
+        click.echo(f"{k} = {fit.fitted[k]:.6g} +- {fit.std[k]:.2g} (start {fit.start[k]:.6g})")
+    click.echo("residual RMS: " + ", ".join(
+        f"{ch} {r['rms_start']:.3g} -> {r['rms']:.3g} {r['unit']}" for ch, r in fit.residuals.items())
+        + f"; {fit.replays} replays, {fit.elapsed_s:.1f} s")
+    _write(out, fit.to_dict(), fit.to_params_dict(), fit, f"{fit.circuit} twin calibration")
+    (out / "config.toml").write_text(
+        f"# {fit.circuit} twin calibration: every fitted key; use with "
+        f"pneumpc run NAME --config {out / 'config.toml'}\n" + tomli_w.dumps(_clean(fit.to_config_dict())))
+    click.echo(f"wrote {out / 'config.toml'}")
+
+
 @identify.command("simulate")
 @click.argument("kind", type=click.Choice(["valve", "pump", "arx", "friction"]))
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path),

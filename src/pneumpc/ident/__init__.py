@@ -13,6 +13,7 @@ against the data.
 * :func:`fit_arx`        -- motor ARX orders, delay and coefficients
 * :func:`fit_pump`       -- pump flow and power surfaces
 * :func:`fit_friction`   -- static envelope and dynamic friction surfaces
+* :func:`fit_twin`       -- calibrate twin configuration keys to a closed-loop log (SPEC 15)
 
 :mod:`pneumpc.ident.experiments` simulates the identification experiments
 of SPEC 6.4 to produce realistic data with known parameters.
@@ -21,6 +22,7 @@ of SPEC 6.4 to produce realistic data with known parameters.
 from pneumpc.ident.arx import ARXFit, fit_arx, fit_arx_orders, fit_percentage, k_step_predict
 from pneumpc.ident.friction import FrictionFit, fit_friction
 from pneumpc.ident.pump import PumpFit, fit_pump
+from pneumpc.ident.twin import TwinFit, fit_twin
 from pneumpc.ident.valve import ValveFit, ValvePairFit, fit_valve, fit_valve_pair
 
 __all__ = [
@@ -32,9 +34,11 @@ __all__ = [
     "fit_percentage",
     "fit_pump",
     "fit_friction",
+    "fit_twin",
     "ValveFit",
     "ValvePairFit",
     "ARXFit",
     "PumpFit",
     "FrictionFit",
+    "TwinFit",
 ]

@@ -1,0 +1,506 @@
+"""Twin calibration from a closed-loop log (SPEC 15).
+
+The log of a closed-loop run (``timeseries.parquet`` of ``pneumpc run`` /
+``pneumpc rig run``, or a CSV with the same columns, SPEC 10.2) holds, per
+sample ``t_k``, the measurements and the mode (and VC pump switch)
+*commanded* at ``t_k``. :func:`fit_twin` replays those commands through the
+digital twin (:func:`pneumpc.plant.make_plant`) -- ``plant.step(mode[k],
+pump_on[k])``, so the plant applies each command after its actuation delay
+exactly as in :func:`pneumpc.closedloop.simulate_closed_loop`; for VC the tank
+is first pre-charged by the supervisor as before tracking -- and fits the
+named configuration keys (``params.*`` and ``plant.*``, the keys of
+:func:`pneumpc.experiments.config.apply_overrides`, so validation is shared)
+to the logged measurements with :func:`scipy.optimize.least_squares`.
+
+Residuals, per sample and channel, are ``(replayed - logged) / scale``:
+
+* ``y_m``   -- the replay's true position against the logged (encoder)
+  position; scale 1 mm. Comparing the unquantised replay keeps the cost
+  smooth in the keys; the encoder's +-1.6 um quantisation is far below the scale;
+* ``pa_Pa``, ``pb_Pa`` (and ``pt_Pa`` for VC) -- the replay's RC-filtered
+  pressure readings against the logged ones; scale 10 kPa.
+
+The replay runs without measurement noise (the fit is to the expected
+reading). The fitted keys start at their default values (the registry
+experiment's, not those of a ``config`` file), within bounds from a table of
+plausible ranges (:data:`DEFAULT_BOUNDS`), else a decade either side of the
+default; both bounds must pass the keys' validators.
+
+Uncertainties are the standard deviations of the linearised least-squares
+estimate, ``cov = s^2 (J^T J)^-1`` with ``s^2 = sum(r^2) / (m - n)`` from
+the Jacobian at the solution. They treat the residuals as independent; model
+error and the closed loop make them correlated, so read them as a lower bound.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
+from pneumpc.ident._data import as_frame, columns, sample_period
+
+__all__ = ["TwinFit", "fit_twin", "read_log", "replay", "DEFAULT_BOUNDS", "DEFAULT_SCALES",
+           "twin_channels", "log_columns"]
+
+#: residual scale of each channel [m or Pa]
+DEFAULT_SCALES: dict[str, float] = {"y_m": 1e-3, "pa_Pa": 1e4, "pb_Pa": 1e4, "pt_Pa": 1e4}
+#: physically plausible ranges of common keys (SI); other keys: a decade either side of the default
+DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
+    "params.geometry.M": (0.1, 20.0),
+    "params.geometry.V_a0": (1e-7, 1e-4),
+    "params.geometry.V_b0": (1e-7, 1e-4),
+    "params.geometry.V_t0": (1e-7, 1e-3),
+    "params.geometry.V_t": (1e-4, 2e-2),
+    "plant.friction_scale": (0.0, 5.0),
+    "plant.mass_scale": (0.1, 10.0),
+    "plant.pump_flow_scale": (0.1, 10.0),
+    "plant.valve_conductance_scale": (0.1, 10.0),
+    "plant.rod_leak_conductance": (0.0, 1e-10),
+    "plant.piston_leak_conductance": (0.0, 1e-10),
+}
+#: the registry experiment whose configuration is the default base of each circuit
+BASE_EXPERIMENT = {"DPC": "PTest1", "VC": "VTest1"}
+_NOISE_OFF = {"noise_y": 0.0, "noise_p": 0.0, "noise_n": 0.0}
+
+
+def twin_channels(circuit: str) -> tuple[str, ...]:
+    """Measured channels compared by the fit for ``circuit``."""
+    return ("y_m", "pa_Pa", "pb_Pa") + (("pt_Pa",) if circuit == "VC" else ())
+
+
+def log_columns(circuit: str) -> tuple[str, ...]:
+    """Columns a log must have for ``circuit`` (names of :data:`pneumpc.closedloop.COLUMNS`)."""
+    return ("t_s",) + twin_channels(circuit) + ("mode",) + (("pump_on",) if circuit == "VC" else ())
+
+
+def _circuit(circuit: Any) -> str:
+    c = str(circuit).upper()
+    if c not in BASE_EXPERIMENT:
+        raise PneumpcInputError(f"circuit must be 'DPC' or 'VC', got {circuit!r}")
+    return c
+
+
+def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
+    """The checked columns of a closed-loop log (:func:`log_columns`) and its ``Ts`` [s].
+
+    Raises
+    ------
+    PneumpcInputError
+        Missing columns, NaN or non-numeric values (naming the rows),
+        non-uniform sampling, modes outside 1..5, a pump switch not 0/1.
+    """
+    c = _circuit(circuit)
+    frame = as_frame(data)
+    cols = columns(frame, log_columns(c), f"{c} closed-loop log")
+    cols["Ts"] = np.array(sample_period(cols["t_s"], f"{c} closed-loop log"))
+    mode = cols["mode"]
+    bad = np.flatnonzero((mode != np.round(mode)) | (mode < 1) | (mode > 5))
+    if bad.size:
+        i = int(bad[0])
+        raise PneumpcInputError(
+            f"{c} closed-loop log: column 'mode' must hold the commanded modes 1..5; data row {i} "
+            f"has {mode[i]!r} ({bad.size} such row(s))")
+    cols["mode"] = mode.astype(np.int64)
+    if c == "VC":
+        p = cols["pump_on"]
+        bad = np.flatnonzero((p != 0) & (p != 1))
+        if bad.size:
+            i = int(bad[0])
+            raise PneumpcInputError(
+                f"VC closed-loop log: column 'pump_on' must be 0 or 1; data row {i} has {p[i]!r}")
+        cols["pump_on"] = p.astype(np.int64)
+    if cols["t_s"].size < 10:
+        raise PneumpcInputError(f"{c} closed-loop log has {cols['t_s'].size} rows; at least 10 are needed")
+    return cols
+
+
+def _base_config(circuit: str, config: Any = None, overrides: Mapping[str, Any] | None = None) -> tuple[Any, Any]:
+    """(base, defaults): the configuration the replay starts from, and the registry one."""
+    from pneumpc.experiments.config import apply_overrides, load_config_file
+    from pneumpc.experiments.registry import get_experiment
+
+    name = BASE_EXPERIMENT[circuit]
+    if config is not None:
+        p = Path(config)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise PneumpcConfigError(f"config file {str(p)!r} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise PneumpcConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        name = str(data.get("experiment", name))
+    defaults = get_experiment(name)
+    if defaults.circuit != circuit:
+        raise PneumpcConfigError(
+            f"the configuration is for experiment {name} ({defaults.circuit}), but the log is {circuit}; "
+            f"pass --circuit {defaults.circuit} or a {circuit} run's config.toml")
+    cfg = load_config_file(defaults, config) if config is not None else defaults
+    if overrides:
+        cfg = apply_overrides(cfg, dict(overrides))
+    return cfg, defaults
+
+
+def _key_value(cfg: Any, key: str) -> Any:
+    from pneumpc.experiments.variants import get_key
+
+    return get_key(cfg, key)
+
+
+def _check_keys(keys: Sequence[str], defaults: Any) -> list[str]:
+    from pneumpc.experiments.config import apply_overrides
+
+    out = []
+    for raw in keys:
+        key = str(raw).strip()
+        if not key:
+            continue
+        if not (key.startswith("params.") or key.startswith("plant.")):
+            raise PneumpcConfigError(
+                f"cannot fit {key!r}: the twin fits rig keys params.* (e.g. params.geometry.M, "
+                f"params.geometry.V_a0) and plant.* (e.g. plant.friction_scale, "
+                f"plant.rod_leak_conductance)")
+        apply_overrides(defaults, {key: _key_value_safe(defaults, key)})  # unknown keys raise here
+        v = _key_value(defaults, key)
+        if isinstance(v, bool) or not isinstance(v, float):
+            raise PneumpcConfigError(
+                f"cannot fit {key!r} = {v!r}: only real-valued keys can be fitted (not integers, "
+                f"switches, strings or coefficient lists)")
+        if key in out:
+            raise PneumpcConfigError(f"key {key!r} is listed twice in --fit")
+        out.append(key)
+    if not out:
+        raise PneumpcConfigError("--fit needs at least one key, e.g. params.geometry.M,plant.friction_scale")
+    return out
+
+
+def _key_value_safe(cfg: Any, key: str) -> Any:
+    try:
+        return _key_value(cfg, key)
+    except AttributeError:
+        return 0.0  # apply_overrides then names the unknown key and the allowed ones
+
+
+def _bounds(keys: list[str], start: np.ndarray, defaults: Any,
+            bounds: Mapping[str, tuple[float, float]] | None) -> tuple[np.ndarray, np.ndarray]:
+    from pneumpc.experiments.config import apply_overrides
+
+    given = dict(bounds or {})
+    unknown = sorted(set(given) - set(keys))
+    if unknown:
+        raise PneumpcConfigError(f"bounds given for key(s) not fitted: {', '.join(unknown)}")
+    lo, hi = np.empty(len(keys)), np.empty(len(keys))
+    for i, (k, x0) in enumerate(zip(keys, start)):
+        if k in given:
+            b = given[k]
+        elif k in DEFAULT_BOUNDS:
+            b = DEFAULT_BOUNDS[k]
+        elif x0 > 0:
+            b = (x0 / 10.0, x0 * 10.0)
+        elif x0 < 0:
+            b = (x0 * 10.0, x0 / 10.0)
+        else:
+            raise PneumpcConfigError(
+                f"{k} defaults to 0, so no range follows from it: give one, e.g. --bounds {k}=0:1e-12")
+        try:
+            b_lo, b_hi = float(b[0]), float(b[1])
+        except (TypeError, ValueError, IndexError):
+            raise PneumpcConfigError(f"bounds of {k} must be two numbers LO:HI, got {b!r}") from None
+        if not (math.isfinite(b_lo) and math.isfinite(b_hi) and b_lo < b_hi):
+            raise PneumpcConfigError(f"bounds of {k} must be finite with LO < HI, got {b_lo!r}:{b_hi!r}")
+        for v in (b_lo, b_hi):  # the keys' own validators decide what is allowed
+            try:
+                apply_overrides(defaults, {k: v})
+            except PneumpcConfigError as exc:
+                raise PneumpcConfigError(f"bound {v!r} of {k} is not an allowed value ({exc}); "
+                                         f"narrow it with --bounds {k}=LO:HI") from None
+        if not b_lo <= x0 <= b_hi:
+            raise PneumpcConfigError(f"the default {k} = {x0!r} lies outside its bounds [{b_lo!r}, {b_hi!r}]")
+        lo[i], hi[i] = b_lo, b_hi
+    return lo, hi
+
+
+def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str) -> dict[str, np.ndarray]:
+    """Replay the logged commands through the twin of ``cfg`` (noise off).
+
+    Returns one array per channel of :func:`twin_channels` (``y_m`` is the
+    true, unquantised position), aligned with the log's rows: row ``k`` is
+    the state at ``t_k``, before the command of ``t_k`` is issued.
+    """
+    from pneumpc.plant import make_plant
+
+    c = _circuit(circuit)
+    plant = make_plant(c, cfg.params, cfg.plant.replace(**_NOISE_OFF))
+    if not math.isclose(float(log["Ts"]), plant.Ts, rel_tol=1e-6):
+        raise PneumpcInputError(
+            f"the log is sampled at {float(log['Ts']):g} s but the twin at timing.Ts = {plant.Ts:g} s; "
+            f"pass --set params.timing.Ts={float(log['Ts']):g}")
+    y0 = min(max(float(log["y_m"][0]), cfg.params.geometry.y_min), cfg.params.geometry.y_max)
+    meas = plant.reset(y=y0, pa=float(log["pa_Pa"][0]), pb=float(log["pb_Pa"][0]))
+    if c == "VC":  # as before tracking (closedloop.py): M1, pump on, until the tank reads 200 kPa
+        from pneumpc.control.supervisor import TankSupervisor
+
+        meas = TankSupervisor(cfg.params.tank).precharge(plant, meas).measurement
+    n = log["t_s"].size
+    chans = twin_channels(c)
+    out = np.empty((len(chans), n))
+    modes = log["mode"].tolist()
+    pumps = (log["pump_on"].astype(bool).tolist() if c == "VC" else [False] * n)
+    for k in range(n):
+        out[0, k] = plant.true_state()["y"]
+        out[1, k] = meas.pa
+        out[2, k] = meas.pb
+        if c == "VC":
+            out[3, k] = meas.pt
+        if k + 1 < n:
+            meas = plant.step(modes[k], pumps[k])
+    return dict(zip(chans, out))
+
+
+@dataclass
+class TwinFit:
+    """Result of :func:`fit_twin` (SPEC 15).
+
+    Attributes
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    keys : list of str
+        The fitted configuration keys.
+    fitted, start, std : dict
+        Fitted value, starting (default) value and standard deviation per key (SI).
+    bounds : dict
+        ``key -> (low, high)`` used by the optimiser.
+    residuals : dict
+        Per channel: RMS and max |replayed - logged| at the start and at the
+        fit, in the channel's unit (m or Pa), and its scale.
+    cost : float
+        ``0.5 sum r^2`` of the scaled residuals at the fit.
+    nfev : int
+        Optimiser iterations' function evaluations (``least_squares`` nfev).
+    replays : int
+        Replays of the log in all, finite-difference Jacobians included.
+    elapsed_s : float
+        Wall time of the fit [s].
+    config : ExperimentConfig
+        The base configuration with the fitted values applied.
+    """
+
+    circuit: str
+    keys: list[str]
+    fitted: dict[str, float]
+    start: dict[str, float]
+    std: dict[str, float]
+    bounds: dict[str, tuple[float, float]]
+    residuals: dict[str, dict[str, float]]
+    cost: float
+    nfev: int
+    replays: int
+    elapsed_s: float
+    success: bool
+    message: str
+    scales: dict[str, float]
+    config: Any = field(repr=False, default=None)
+    log: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    replay_start: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    replay_fit: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    base: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (``params.json``): ``fitted``, ``uncertainty``, per-key detail, residuals."""
+        return {
+            "procedure": "twin calibration from a closed-loop log (SPEC 15)",
+            "circuit": self.circuit,
+            "base_experiment": self.base,
+            "fitted": dict(self.fitted),
+            "uncertainty": dict(self.std),
+            "keys": {k: {"value": self.fitted[k], "std": self.std[k], "start": self.start[k],
+                         "bounds": list(self.bounds[k]),
+                         "rel_std": (self.std[k] / abs(self.fitted[k]) if self.fitted[k] else None)}
+                     for k in self.keys},
+            "uncertainty_model": "linearised least squares, cov = s^2 (J^T J)^-1, residuals treated as "
+                                 "independent (a lower bound)",
+            "residuals": self.residuals,
+            "residual_scales": dict(self.scales),
+            "cost": self.cost,
+            "nfev": self.nfev,
+            "replays": self.replays,
+            "elapsed_s": self.elapsed_s,
+            "success": self.success,
+            "message": self.message,
+            "samples": int(self.log["t_s"].size) if self.log else 0,
+            "Ts": float(self.log["Ts"]) if self.log else None,
+        }
+
+    def params_overrides(self) -> dict[str, float]:
+        """Fitted ``params.*`` keys without the prefix (dotted SystemParams keys)."""
+        return {k[len("params."):]: v for k, v in self.fitted.items() if k.startswith("params.")}
+
+    def to_params_dict(self) -> dict[str, Any]:
+        """The fitted ``params.*`` keys as nested SystemParams sections (``--params`` TOML)."""
+        return _nest(self.params_overrides())
+
+    def to_config_dict(self) -> dict[str, Any]:
+        """Every fitted key, nested (``pneumpc run NAME --config FILE`` reads it)."""
+        return {"circuit": self.circuit, **_nest(dict(self.fitted))}
+
+    def plot(self) -> Any:
+        """Logged vs replayed signals (default start and fit), one panel per channel."""
+        import matplotlib.pyplot as plt
+
+        chans = twin_channels(self.circuit)
+        fig, axes = plt.subplots(len(chans), 1, figsize=(10, 2.2 * len(chans) + 0.6), sharex=True,
+                                 constrained_layout=True)
+        t = self.log["t_s"]
+        unit = {"y_m": (1e3, "position [mm]")}
+        for ax, ch in zip(np.atleast_1d(axes), chans):
+            f, lab = unit.get(ch, (1e-3, f"{ch[:2]} [kPa]"))
+            ax.plot(t, self.log[ch] * f, color="k", lw=1.3, label="logged")
+            ax.plot(t, self.replay_start[ch] * f, color="0.6", lw=0.9, ls="--", label="replay, defaults")
+            ax.plot(t, self.replay_fit[ch] * f, color="C3", lw=0.9, label="replay, fitted")
+            r = self.residuals[ch]
+            ax.set_ylabel(lab)
+            ax.set_title(f"{ch}: RMS residual {r['rms_start']:.3g} {r['unit']} (defaults) -> {r['rms']:.3g} "
+                         f"{r['unit']} (fitted)", fontsize=8, loc="left")
+        np.atleast_1d(axes)[0].legend(fontsize=8, loc="best")
+        np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+        fitted = ", ".join(f"{k.split('.')[-1]} = {v:.4g}" for k, v in self.fitted.items())
+        fig.suptitle(f"{self.circuit} twin calibration: {fitted}", fontsize=9)
+        return fig
+
+
+def _nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, v in flat.items():
+        node = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = v
+    return out
+
+
+def fit_twin(
+    data: Any,
+    circuit: str,
+    keys: Sequence[str] | str,
+    *,
+    config: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    scales: Mapping[str, float] | None = None,
+    max_nfev: int | None = None,
+) -> TwinFit:
+    """Fit configuration keys of the twin to a closed-loop log (SPEC 15).
+
+    Parameters
+    ----------
+    data : path, DataFrame or mapping
+        The log: columns :func:`log_columns` (``t_s`` [s], ``y_m`` [m],
+        ``pa_Pa``, ``pb_Pa`` (VC also ``pt_Pa``) [Pa], ``mode`` 1..5, VC
+        ``pump_on`` 0/1), uniformly sampled at ``timing.Ts``.
+    circuit : {"DPC", "VC"}
+        Which twin replays it.
+    keys : sequence of str or str
+        Keys to fit (comma-separated if one string), ``params.*`` or
+        ``plant.*``, real-valued, e.g. ``params.geometry.M``.
+    config : path, optional
+        A run's ``config.toml`` (settings of the twin that made or models
+        the log: variant, options); the fitted keys still start at the
+        registry defaults.
+    overrides : mapping, optional
+        Further fixed ``KEY=VALUE`` settings, applied after ``config``.
+    bounds : mapping, optional
+        ``key -> (low, high)`` in SI, replacing :data:`DEFAULT_BOUNDS`.
+    scales : mapping, optional
+        Residual scale per channel [m or Pa], replacing :data:`DEFAULT_SCALES`.
+    max_nfev : int, optional
+        Cap on replays (default ``100 * (len(keys) + 1)``).
+
+    Returns
+    -------
+    TwinFit
+    """
+    from scipy.optimize import least_squares
+
+    from pneumpc.experiments.config import apply_overrides
+
+    c = _circuit(circuit)
+    log = read_log(data, c)
+    base, defaults = _base_config(c, config, overrides)
+    if isinstance(keys, str):
+        keys = keys.split(",")
+    ks = _check_keys(keys, defaults)
+    x0 = np.array([float(_key_value(defaults, k)) for k in ks])
+    lo, hi = _bounds(ks, x0, defaults, bounds)
+    sc = dict(DEFAULT_SCALES)
+    for ch, v in dict(scales or {}).items():
+        if ch not in sc or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise PneumpcInputError(f"residual scale {ch}={v!r}: channels are {', '.join(sc)}, scales > 0")
+        sc[ch] = float(v)
+    chans = twin_channels(c)
+    obs = np.concatenate([log[ch] for ch in chans])
+    w = np.concatenate([np.full(log["t_s"].size, 1.0 / sc[ch]) for ch in chans])
+    # optimise in units of the start value (or of the upper bound for a zero default)
+    typ = np.where(x0 != 0.0, np.abs(x0), np.maximum(np.abs(lo), np.abs(hi)))
+    n_bad = [0]
+    n_rep = [0]
+
+    def cfg_at(x: np.ndarray) -> Any:
+        return apply_overrides(base, {k: float(v) for k, v in zip(ks, x)})
+
+    def run(x: np.ndarray) -> np.ndarray:
+        n_rep[0] += 1
+        rep = replay(log, cfg_at(x), c)
+        return np.concatenate([rep[ch] for ch in chans])
+
+    fail = np.full(obs.size, 1e3)
+
+    def resid(z: np.ndarray) -> np.ndarray:
+        x = np.clip(z * typ, lo, hi)
+        try:
+            return (run(x) - obs) * w
+        except SimulationError:  # a replay that blows up is far from any fit
+            n_bad[0] += 1
+            return fail
+
+    t0 = time.perf_counter()
+    try:
+        start_rep = replay(log, cfg_at(x0), c)
+    except SimulationError as exc:
+        raise PneumpcInputError(f"the twin cannot replay the log at the default values: {exc}") from None
+    sol = least_squares(resid, x0 / typ, bounds=(lo / typ, hi / typ), method="trf", diff_step=1e-2,
+                        x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
+    elapsed = time.perf_counter() - t0
+    xf = np.clip(sol.x * typ, lo, hi)
+    fit_rep = replay(log, cfg_at(xf), c)
+    m, n = obs.size, len(ks)
+    s2 = 2.0 * float(sol.cost) / max(m - n, 1)
+    jac = np.asarray(sol.jac)
+    try:
+        cov = s2 * np.linalg.pinv(jac.T @ jac)
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * typ
+    except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite J
+        std = np.full(n, math.nan)
+    res = {}
+    for ch in chans:
+        d0 = start_rep[ch] - log[ch]
+        d1 = fit_rep[ch] - log[ch]
+        res[ch] = {"rms_start": float(np.sqrt(np.mean(d0 ** 2))), "max_start": float(np.max(np.abs(d0))),
+                   "rms": float(np.sqrt(np.mean(d1 ** 2))), "max": float(np.max(np.abs(d1))),
+                   "unit": "m" if ch == "y_m" else "Pa", "scale": sc[ch]}
+    msg = str(sol.message) + (f"; {n_bad[0]} replay(s) failed and were scored as far off" if n_bad[0] else "")
+    return TwinFit(
+        circuit=c, keys=ks, fitted={k: float(v) for k, v in zip(ks, xf)},
+        start={k: float(v) for k, v in zip(ks, x0)}, std={k: float(v) for k, v in zip(ks, std)},
+        bounds={k: (float(a), float(b)) for k, a, b in zip(ks, lo, hi)}, residuals=res,
+        cost=float(sol.cost), nfev=int(sol.nfev), replays=n_rep[0] + 2, elapsed_s=elapsed, success=bool(sol.success),
+        message=msg, scales={ch: sc[ch] for ch in chans}, config=cfg_at(xf), log=log,
+        replay_start=start_rep, replay_fit=fit_rep, base=defaults.name,
+    )

@@ -1,0 +1,174 @@
+"""Twin calibration from a closed-loop log (SPEC 15): ``fit_twin`` and ``pneumpc identify twin``.
+
+The logs are made by the twin itself (the closed loop of ``pneumpc run``)
+with hidden payload, friction scale and dead volume; the fit starts at the
+defaults and must recover each hidden value within 5 % from a 7.5 s log
+(within 2 % from a long-test log, slow).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pneumpc.cli import main
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+from pneumpc.experiments.config import apply_overrides, load_config_file
+from pneumpc.experiments.registry import get_experiment
+from pneumpc.experiments.runner import simulate_experiment
+from pneumpc.ident.twin import fit_twin, read_log, replay
+from pneumpc.params import load_params
+
+HIDDEN = {"params.geometry.M": 1.3, "plant.friction_scale": 1.2, "params.geometry.V_a0": 8e-6}
+KEYS = ",".join(HIDDEN)
+
+
+def _log(name: str, extra: dict | None = None) -> pd.DataFrame:
+    cfg = apply_overrides(get_experiment(name), {**HIDDEN, **(extra or {})})
+    return simulate_experiment(cfg).to_pandas()
+
+
+@pytest.fixture(scope="module")
+def dpc_log():
+    """PTest5-Nm5, 7.5 s, hidden M, friction scale, V_a0."""
+    return _log("PTest5-Nm5")
+
+
+def _check_recovered(fit, rtol):
+    for k, truth in HIDDEN.items():
+        assert fit.fitted[k] == pytest.approx(truth, rel=rtol), k
+        assert fit.start[k] != pytest.approx(truth, rel=rtol)  # the fit moved, from the default
+        assert np.isfinite(fit.std[k]) and fit.std[k] > 0
+
+
+def test_replay_reproduces_the_log_at_the_truth(dpc_log):
+    """The replay's alignment of commands and delays is that of the closed loop."""
+    cfg = apply_overrides(get_experiment("PTest1"), HIDDEN)
+    log = read_log(dpc_log, "DPC")
+    rep = replay(log, cfg, "DPC")
+    np.testing.assert_allclose(rep["pa_Pa"], dpc_log.pa_Pa, atol=1e-6)
+    np.testing.assert_allclose(rep["pb_Pa"], dpc_log.pb_Pa, atol=1e-6)
+    np.testing.assert_allclose(rep["y_m"], dpc_log.y_true_m, atol=1e-12)
+    # a log one sample late is not reproduced: the alignment is tested, not assumed
+    late = dict(log, mode=np.r_[1, log["mode"][:-1]])
+    assert np.max(np.abs(replay(late, cfg, "DPC")["pa_Pa"] - dpc_log.pa_Pa)) > 1e3
+
+
+def test_dpc_three_keys_within_5_percent(dpc_log):
+    fit = fit_twin(dpc_log, "DPC", KEYS)
+    _check_recovered(fit, 0.05)
+    for ch, r in fit.residuals.items():
+        assert r["rms"] < 0.1 * r["rms_start"], ch
+    j = fit.to_dict()
+    assert set(j["fitted"]) == set(HIDDEN) and set(j["uncertainty"]) == set(HIDDEN)
+    assert set(j["residuals"]) == {"y_m", "pa_Pa", "pb_Pa"}
+
+
+def test_noisy_log(tmp_path):
+    """Pressure noise 300 Pa and position noise 2 um before the encoder (seeded)."""
+    log = _log("PTest5-Nm5", {"plant.noise_p": 300.0, "plant.noise_y": 2e-6, "seed": 5})
+    fit = fit_twin(log, "DPC", KEYS)
+    _check_recovered(fit, 0.05)
+
+
+def test_vc_three_keys_within_5_percent():
+    log = _log("VTest6")
+    fit = fit_twin(log, "VC", KEYS)
+    _check_recovered(fit, 0.05)
+    assert "pt_Pa" in fit.residuals
+
+
+@pytest.mark.slow
+def test_long_log_within_2_percent():
+    log = _log("DPC-long-Nm5")
+    fit = fit_twin(log, "DPC", KEYS)
+    _check_recovered(fit, 0.02)
+
+
+def test_cli_writes_loadable_files(dpc_log, tmp_path):
+    path = tmp_path / "log.parquet"
+    dpc_log.to_parquet(path)
+    out = tmp_path / "twin"
+    assert main(["identify", "twin", str(path), "--circuit", "DPC", "--fit", KEYS,
+                 "--out", str(out)]) in (None, 0)
+    j = json.loads((out / "params.json").read_text())
+    for k, truth in HIDDEN.items():
+        assert j["fitted"][k] == pytest.approx(truth, rel=0.05)
+        assert j["uncertainty"][k] > 0
+    assert (out / "fit.png").stat().st_size > 10_000
+    # params.toml: the params.* keys, as `pneumpc run NAME --params FILE` reads them
+    p = load_params(out / "params.toml")
+    assert p.geometry.M == pytest.approx(j["fitted"]["params.geometry.M"])
+    assert p.geometry.V_a0 == pytest.approx(j["fitted"]["params.geometry.V_a0"])
+    from pneumpc.cli.run import _resolve
+
+    cfg = _resolve("PTest5-Nm5", None, (), out / "params.toml")
+    assert cfg.params.geometry.M == p.geometry.M
+    # config.toml: every fitted key, plant.* too (`pneumpc run NAME --config FILE`)
+    cfg = load_config_file(get_experiment("PTest5-Nm5"), out / "config.toml")
+    assert cfg.plant.friction_scale == pytest.approx(j["fitted"]["plant.friction_scale"])
+
+
+def _exit(args):
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    return exc.value.code
+
+
+@pytest.fixture()
+def csv_log(dpc_log, tmp_path):
+    def write(frame, name="log.csv"):
+        p = tmp_path / name
+        frame.to_csv(p, index=False)
+        return str(p)
+    return write
+
+
+def test_bad_logs_exit_2(dpc_log, csv_log, tmp_path, capsys):
+    args = ["--circuit", "DPC", "--fit", "params.geometry.M", "--out", str(tmp_path / "o")]
+    cases = {
+        "missing": (dpc_log.drop(columns=["pb_Pa"]), "pb_Pa"),
+        "nan": (dpc_log.assign(pa_Pa=dpc_log.pa_Pa.where(dpc_log.index != 17)), "row(s) 17"),
+        "nonuniform": (dpc_log.assign(t_s=dpc_log.t_s.where(dpc_log.index < 100, dpc_log.t_s * 1.5)),
+                       "not uniformly sampled"),
+        "mode": (dpc_log.assign(mode=dpc_log["mode"].where(dpc_log.index != 3, 7)), "1..5"),
+    }
+    for name, (frame, msg) in cases.items():
+        assert _exit(["identify", "twin", csv_log(frame, f"{name}.csv")] + args) == 2, name
+        assert msg in capsys.readouterr().err, name
+    # VC needs the tank pressure and the pump switch
+    assert _exit(["identify", "twin", csv_log(dpc_log.drop(columns=["pump_on"])), "--circuit", "VC",
+                  "--fit", "params.geometry.M", "--out", str(tmp_path / "o")]) == 2
+    assert "pump_on" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("keys, msg", [
+    ("params.geometry.Mass", "unknown parameter key"),
+    ("plant.friction", "unknown key"),
+    ("controller.Nm", "params.*"),
+    ("plant.thermal", "real-valued"),
+    ("params.friction.static", "real-valued"),
+    ("params.geometry.y_min", "--bounds"),
+    ("params.geometry.M,params.geometry.M", "twice"),
+])
+def test_bad_keys(dpc_log, keys, msg):
+    with pytest.raises((PneumpcConfigError, PneumpcInputError), match=msg):
+        fit_twin(dpc_log, "DPC", keys)
+
+
+def test_bounds(dpc_log, tmp_path):
+    with pytest.raises(PneumpcConfigError, match="not an allowed value"):
+        fit_twin(dpc_log, "DPC", "params.geometry.M", bounds={"params.geometry.M": (-1.0, 2.0)})
+    with pytest.raises(PneumpcConfigError, match="outside its bounds"):
+        fit_twin(dpc_log, "DPC", "params.geometry.M", bounds={"params.geometry.M": (1.1, 2.0)})
+    # a bound holds: the truth (1.3) lies above it, the fit stops at it
+    fit = fit_twin(dpc_log, "DPC", "params.geometry.M", bounds={"params.geometry.M": (0.5, 1.2)},
+                   max_nfev=20)
+    assert fit.fitted["params.geometry.M"] <= 1.2
+    path = tmp_path / "log.parquet"
+    dpc_log.to_parquet(path)
+    assert _exit(["identify", "twin", str(path), "--circuit", "DPC", "--fit", "params.geometry.M",
+                  "--bounds", "params.geometry.M=1", "--out", str(tmp_path / "o")]) == 2
