@@ -6,9 +6,13 @@ controllers, experiments and identification. See ``../shared/SPEC.md``
 section numbers cited throughout the code.
 """
 
-from pneumpc._version import __version__
-from pneumpc.errors import PneumpcConfigError, PneumpcError, PneumpcInputError, SimulationError
-from pneumpc.params import DEFAULT_PARAMS, SystemParams, load_params, save_params
+from pneumpc import _numba_cache
+
+_numba_cache.install()  # numba's cache keyed by the kernels' source (before any kernel compiles)
+
+from pneumpc._version import __version__  # noqa: E402
+from pneumpc.errors import PneumpcConfigError, PneumpcError, PneumpcInputError, SimulationError  # noqa: E402
+from pneumpc.params import DEFAULT_PARAMS, SystemParams, load_params, save_params  # noqa: E402
 
 __all__ = [
     "__version__",

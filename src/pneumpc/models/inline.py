@@ -12,11 +12,12 @@ compiles to one straight piece of code (docs/decisions.md D-C6, D-P6).
 No formula is re-implemented: edit one in :mod:`pneumpc.models` and both
 hot loops pick it up.
 
-Caching caveat: numba's on-disk cache of a *caller* is keyed on the
-caller's own source file, not on the model files inlined into it. After
-editing a formula in :mod:`pneumpc.models`, touch ``plant/_kernel.py`` and
-``control/predict_nb.py`` (or delete the ``__pycache__`` folders) so the
-callers recompile. An installed package never has stale caches.
+Caching: numba's own on-disk cache of a *caller* is keyed on the caller's
+source file only, not on the model files inlined into it. pneumpc therefore
+keys the cache of all its kernels by a hash of every numba-using source file
+(:mod:`pneumpc._numba_cache`, installed by ``import pneumpc``): editing a
+formula in :mod:`pneumpc.models` recompiles the plant and the prediction on
+their next call, with nothing to touch or delete.
 """
 
 from __future__ import annotations

@@ -1,0 +1,161 @@
+"""Numba's on-disk cache, keyed by the source of every pneumpc kernel (issue 13).
+
+Numba caches a compiled function under ``__pycache__`` and invalidates it
+when *its own* source file changes (numba >= 0.60 stamps it with the file's
+content hash). It does not notice edits to the kernels a function calls from
+other files: the plant's sub-step loop (``plant/_kernel.py``) and the
+prediction (``control/predict_nb.py``) inline the model kernels of
+:mod:`pneumpc.models` (:mod:`pneumpc.models.inline`), and a cached caller
+keeps the compiled code of the callee it was built with, so an edited formula
+in ``models/`` could run stale, silently.
+
+Here pneumpc's functions get a cache locator whose *source stamp* is numba's
+stamp of the function's own file **plus a hash of every pneumpc source file
+that imports numba** (those are the only places a compiled function can call
+into) and of ``modes.py`` (mode tables read as compile-time constants). Any
+edit to any kernel therefore invalidates every pneumpc cache entry, and the
+next call recompiles and rewrites it; unchanged sources load from the cache
+exactly as before. The locator is otherwise numba's own (the in-tree
+``__pycache__``, ``NUMBA_CACHE_DIR`` when set, the user-wide cache for a
+read-only install), so concurrent compiles by several processes (Dask
+workers) use numba's own atomic index writes; processes that run the same
+sources agree on the stamp, so they share one entry. Functions outside
+pneumpc are not affected (the locator declines them).
+
+Cost: the hash reads the ~25 numba-using source files once per process, when
+the first pneumpc kernel is decorated (a few ms; nothing at ``import
+pneumpc``). :func:`install` is called from ``pneumpc/__init__.py``; it hooks
+into numba only once numba is imported (it does not import numba itself). A
+user-set ``NUMBA_CACHE_LOCATOR_CLASSES`` replaces numba's locator list and so
+this one too.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.abc
+import importlib.util
+import os
+import sys
+from typing import Any
+
+__all__ = ["install", "source_hash", "hashed_files"]
+
+_PKG = os.path.dirname(os.path.abspath(__file__))
+#: files hashed although they do not import numba (compile-time constants of kernels)
+_EXTRA = ("modes.py",)
+_HASH: str | None = None
+
+
+def _uses_numba(data: bytes) -> bool:
+    return b"import numba" in data or b"from numba" in data
+
+
+def hashed_files() -> list[str]:
+    """Package-relative paths of the sources whose content keys the cache."""
+    out = []
+    for root, dirs, files in os.walk(_PKG):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__" and not d.startswith("."))
+        for name in sorted(files):
+            if not name.endswith(".py"):
+                continue
+            path = os.path.join(root, name)
+            rel = os.path.relpath(path, _PKG).replace(os.sep, "/")
+            try:
+                with open(path, "rb") as fh:
+                    data = fh.read()
+            except OSError:  # pragma: no cover - a file removed while walking
+                continue
+            if rel in _EXTRA or _uses_numba(data):
+                out.append(rel)
+    return out
+
+
+def source_hash() -> str:
+    """SHA-256 (hex, 20 digits) of the kernel sources (:func:`hashed_files`), once per process."""
+    global _HASH
+    if _HASH is None:
+        h = hashlib.sha256()
+        for rel in hashed_files():
+            with open(os.path.join(_PKG, rel), "rb") as fh:
+                h.update(rel.encode() + b"\0" + fh.read() + b"\0")
+        _HASH = h.hexdigest()[:20]
+    return _HASH
+
+
+def _inside(py_file: str) -> bool:
+    return os.path.abspath(py_file).startswith(_PKG + os.sep)
+
+
+def _make_locator() -> type:
+    from numba.core import caching
+
+    class _KeyedStamp:
+        def get_source_stamp(self) -> Any:
+            return (super().get_source_stamp(), "pneumpc-kernels", source_hash())  # type: ignore[misc]
+
+    class UserProvided(_KeyedStamp, caching.UserProvidedCacheLocator):
+        pass
+
+    class InTree(_KeyedStamp, caching.InTreeCacheLocator):
+        pass
+
+    class UserWide(_KeyedStamp, caching.UserWideCacheLocator):
+        pass
+
+    class PneumpcCacheLocator(caching._CacheLocator):
+        """Numba's locators for pneumpc's files, stamped with :func:`source_hash`."""
+
+        _pneumpc = True
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            if not _inside(py_file):
+                return None
+            for loc_cls in (UserProvided, InTree, UserWide):
+                loc = loc_cls.from_function(py_func, py_file)
+                if loc is not None:
+                    return loc
+            return None
+
+    return PneumpcCacheLocator
+
+
+def _patch_numba() -> None:
+    from numba.core import caching
+
+    classes = caching.CacheImpl._locator_classes
+    if not any(getattr(c, "_pneumpc", False) for c in classes):
+        classes.insert(0, _make_locator())
+
+
+class _NumbaImportHook(importlib.abc.MetaPathFinder):
+    """One-shot finder: lets numba import normally, then patches its locator list."""
+
+    def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
+        if name != "numba":
+            return None
+        try:
+            sys.meta_path.remove(self)
+        except ValueError:  # pragma: no cover - removed by a concurrent import
+            return None
+        spec = importlib.util.find_spec("numba")
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        loader = spec.loader
+        exec_module = loader.exec_module
+
+        def exec_and_patch(module: Any) -> None:
+            exec_module(module)
+            _patch_numba()
+
+        loader.exec_module = exec_and_patch  # type: ignore[method-assign]
+        return spec
+
+
+def install() -> None:
+    """Key the numba cache of pneumpc's kernels by their source (now, or when numba is imported)."""
+    if "numba" in sys.modules:
+        _patch_numba()
+    elif not any(isinstance(f, _NumbaImportHook) for f in sys.meta_path):
+        sys.meta_path.insert(0, _NumbaImportHook())
