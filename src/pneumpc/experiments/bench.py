@@ -12,6 +12,11 @@ Solve time is the wall time of ``Solver.solve`` (for the compiled solver:
 one compiled call plus its argument dispatch, ~2 us); the controller's
 own per-step bookkeeping (building the state vector) is reported apart as
 ``step_overhead_ms``.
+
+It lives with the experiments, above the controllers: it drives the closed
+loop (:mod:`pneumpc.closedloop`) on the standard setpoint of
+:mod:`pneumpc.experiments.trajectory` (layering, issue 13; it was
+``pneumpc.control.bench``).
 """
 
 from __future__ import annotations
