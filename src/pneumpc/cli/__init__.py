@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "experiments": ("pneumpc.cli.run", "experiments", "List the registered experiments."),
     "openloop": ("pneumpc.cli.openloop", "openloop", "Run a plant open loop through a mode schedule."),
     "calibrate": ("pneumpc.cli.openloop", "calibrate", "VC tank pre-charge calibration of the pump bounds (JSON)."),
+    "rig": ("pneumpc.cli.rig", "rig", "Run a rig: virtual rig over Modbus TCP, real-time loop, faults (SPEC 13)."),
     "study": ("pneumpc.cli.study", "study", "Sweeps and multi-objective tuning on Dask (SPEC 12)."),
 }
 

@@ -1,0 +1,157 @@
+"""``pneumpc rig {serve,run,faults,registers}`` (SPEC 13).
+
+Bad values (URL, port in use, unreachable rig, fault spec, fault target)
+raise :class:`~pneumpc.errors.PneumpcInputError`: exit status 2 with a
+message that names the value and the fix (``pneumpc.cli.main``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+__all__ = ["rig"]
+
+_LOCAL = ("127.0.0.1", "localhost", "::1")
+
+
+def _circuit_cfg(circuit: str):
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.campaign import REFERENCE
+
+    return get_experiment(REFERENCE[circuit])
+
+
+@click.group("rig")
+def rig() -> None:
+    """Run a rig: virtual rig over Modbus TCP, real-time loop, faults (SPEC 13)."""
+
+
+@rig.command("serve")
+@click.option("--circuit", type=click.Choice(["DPC", "VC"], case_sensitive=False), required=True)
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address to bind. Modbus TCP has no authentication: anything but 127.0.0.1 lets "
+                   "anyone who reaches it drive the valves.")
+@click.option("--port", type=int, default=5020, show_default=True, help="TCP port.")
+@click.option("--fault", "faults", multiple=True, metavar="KIND:TARGET:START_S[:DURATION_S[:VALUE]]",
+              help="Fault to inject (times from the controller's first write). Repeatable.")
+@click.option("--watchdog-ms", type=float, default=100.0, show_default=True,
+              help="Every output off when no coil write arrives for this long [ms].")
+@click.option("--delay-samples", type=click.IntRange(min=0), default=None,
+              help="Output delay of the twin [samples] (default: timing.d_hw).")
+def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_ms: float,
+          delay_samples: int | None) -> None:
+    """Serve the CIRCUIT's digital twin in real time as a Modbus TCP rig (device id 1)."""
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.rig.faults import parse_faults
+    from pneumpc.rig.server import RigServer, serve_forever
+
+    circuit = circuit.upper()
+    if not 1 <= port <= 65535:
+        raise PneumpcInputError(f"--port {port} must be 1..65535")
+    fl = parse_faults(faults, circuit)
+    cfg = _circuit_cfg(circuit)
+    if host not in _LOCAL:
+        click.echo(f"warning: binding {host}: Modbus TCP has no authentication; anyone who can "
+                   f"reach {host}:{port} can switch the valves and pumps", err=True)
+    srv = RigServer(circuit, cfg.params, cfg.plant, host=host, port=port, faults=fl,
+                    watchdog_s=watchdog_ms * 1e-3, delay_samples=delay_samples, seed=cfg.seed)
+    click.echo(f"virtual {circuit} rig on modbus://{host}:{port} (device id 1), watchdog "
+               f"{watchdog_ms:g} ms" + (f", faults: {', '.join(f.spec for f in fl)}" if fl else "")
+               + "; Ctrl-C stops it", err=True)
+    from pneumpc.cli.run import _sigterm_as_interrupt
+
+    try:
+        with _sigterm_as_interrupt():
+            serve_forever(srv, echo=lambda s: click.echo(s, err=True))
+    except KeyboardInterrupt:
+        click.echo("stopped: every output off", err=True)
+
+
+@rig.command("run")
+@click.argument("name")
+@click.option("--io", "io_spec", required=True, metavar="sim|modbus://HOST:PORT",
+              help="The rig: the twin in-process (sim) or a Modbus TCP rig.")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Run folder (metrics.json with `loop`, timeseries.parquet, figure).")
+@click.option("--duration", type=float, default=None, help="Tracking duration [s] (default: the experiment's).")
+@click.option("--fault", "faults", multiple=True, metavar="KIND:TARGET:START_S[:DURATION_S[:VALUE]]",
+              help="Fault to inject (sim: any kind; modbus: sensor and link faults -- inject actuator "
+                   "faults with `rig serve --fault`). Repeatable.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="As `pneumpc run --set`. Repeatable.")
+@click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
+@click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
+def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
+        sets: tuple[str, ...], force: bool, csv: bool) -> None:
+    """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
+    from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.experiments.records import prepare_run_dir
+    from pneumpc.rig.faults import parse_faults
+    from pneumpc.rig.io import open_io
+    from pneumpc.rig.runner import run_on_rig
+
+    cfg = _resolve(name, None, sets)
+    fl = parse_faults(faults, cfg.circuit)
+    if duration is not None and not duration > 0:
+        raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")
+    io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
+    prepare_run_dir(out, force=force)
+    try:
+        with _sigterm_as_interrupt():
+            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl)
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: outputs off; the samples so far are in {out}/timeseries.parquet",
+                   err=True)
+        raise
+    m = r.metrics
+    if "rmse_mm" in m:
+        for line in _summary(m):
+            click.echo(line)
+    lp = m["loop"]
+    click.echo(f"  loop: period median {lp['period_ms']['median']:.3f} ms, p99 "
+               f"{lp['period_ms']['p99']:.3f} ms; I/O p99 {lp['io_ms']['p99']:.3f} ms; overruns "
+               f"{lp['overruns']} ({100 * lp['overrun_fraction']:.2f} %); I/O errors {lp['io_errors']}; "
+               f"{lp['scheduling']}")
+    click.echo(f"wrote {out} ({r.status}{': ' + r.reason if r.reason else ''})")
+    if r.status != "complete":
+        sys.exit(1)
+
+
+@rig.command("faults")
+@click.option("--circuit", type=click.Choice(["DPC", "VC"], case_sensitive=False), required=True)
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for faults.json, faults.md, faults.html and one run folder per fault.")
+@click.option("--duration", type=float, default=4.0, show_default=True, help="Tracking time per run [s].")
+@click.option("--watchdog-ms", type=float, default=100.0, show_default=True)
+def faults(circuit: str, out: Path, duration: float, watchdog_ms: float) -> None:
+    """Fault campaign: every kind on the virtual rig over Modbus TCP; faults.json + summary."""
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.rig.campaign import run_campaign
+
+    if not 2.5 <= duration <= 60:
+        raise PneumpcInputError(f"--duration {duration:g} s must be within 2.5..60 s (faults start "
+                                f"1 s into tracking and last 1.5 s)")
+    doc = run_campaign(circuit.upper(), out, duration_s=duration, watchdog_s=watchdog_ms * 1e-3,
+                       echo=lambda s: click.echo(s))
+    ok = all(e["survived"] and e["data_complete"] for e in doc["faults"])
+    click.echo(f"wrote {out}/faults.json, faults.md, faults.html ({len(doc['faults'])} faults, "
+               f"{len(doc['kinds'])} kinds; {'all survived' if ok else 'SOME FAILED'})")
+    if not ok:
+        sys.exit(1)
+
+
+@rig.command("registers")
+def registers() -> None:
+    """Print the Modbus map of the virtual rig: coils and input registers, scaling, units."""
+    from pneumpc.rig.twin import NO_READING_I32, NO_READING_U32, REGISTERS
+
+    click.echo("device id 1; coils 0..5 read/write (FC 1, 5, 15); input registers (FC 4), 32-bit "
+               "values high word first")
+    click.echo("coils: 0 CV1, 1 CV2, 2 EV1, 3 EV2, 4 pump A on (VC: tank pump), 5 pump B on (VC: unused)")
+    click.echo(f"no reading: u32 0x{NO_READING_U32:08X}, i32 {NO_READING_I32}")
+    click.echo(f"{'addr':>4}  {'words':>5}  {'type':<4}  {'scale':>8}  name: meaning")
+    for name, (addr, words, typ, scale, doc) in REGISTERS.items():
+        click.echo(f"{addr:>4}  {words:>5}  {typ:<4}  {scale:>8g}  {name}: {doc}")

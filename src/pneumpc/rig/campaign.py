@@ -1,0 +1,237 @@
+"""The standard fault campaign: ``pneumpc rig faults --circuit C --out DIR`` (SPEC 13).
+
+Every fault kind of :data:`pneumpc.rig.faults.KINDS` (both directions where
+it matters) is injected, one run each, in the virtual rig
+(:class:`~pneumpc.rig.server.RigServer` on a free localhost port, in this
+process) while the real-time loop (:func:`~pneumpc.rig.runner.run_on_rig`)
+runs the circuit's reference experiment over Modbus TCP. A run without
+faults is the baseline. Written: ``DIR/faults.json`` (one entry per fault
+with ``fault``, ``survived``, ``detected``, ``safe_state_ms``,
+``max_abs_error_mm``, ``recovered``, ``data_complete`` and the tracking
+figures), ``DIR/faults.md`` and ``DIR/faults.html`` (a readable summary:
+which faults degrade tracking and by how much), one run folder per fault.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from pneumpc.rig.faults import Fault, parse_fault
+
+__all__ = ["run_campaign", "campaign_faults", "REFERENCE"]
+
+#: the experiment each circuit's campaign runs
+REFERENCE = {"DPC": "PTest5", "VC": "VTest6"}
+
+
+def campaign_faults(circuit: str, t0: float, dur: float) -> list[Fault]:
+    """The standard list: every kind, both directions where it matters, onset ``t0`` [s
+    after the first write], lasting ``dur`` [s]."""
+    a, d = f"{t0:g}", f"{dur:g}"
+    specs = [
+        f"stuck:y:{a}:{d}", f"stuck:pa:{a}:{d}",
+        f"spike:y:{a}:0.05:0.005", f"spike:y:{a}:0.05:-0.005",
+        f"dropout:pb:{a}:{d}",
+        f"drift:y:{a}:{d}:0.004", f"drift:y:{a}:{d}:-0.004",
+        f"noise:pa:{a}:{d}:5000",
+        f"stuck-open:EV1:{a}:{d}", f"stuck-closed:CV1:{a}:{d}",
+        f"leak:rod:{a}:{d}:30",
+        f"pump-fail:A:{a}:{d}",
+        f"comms-delay:link:{a}:{d}:30",
+        f"comms-loss:link:{a}:0.5",
+    ]
+    if circuit == "VC":
+        specs += [f"stuck:pt:{a}:{d}", f"dropout:pt:{a}:{d}"]
+    else:
+        specs += [f"pump-fail:B:{a}:{d}", f"stuck-open:CV2:{a}:{d}"]
+    return [parse_fault(s, circuit) for s in specs]
+
+
+def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | None,
+           t_track0: float, n_expected: int, Ts: float, error: str) -> dict[str, Any]:
+    """One faults.json entry from a finished run."""
+    r = run.result if run is not None else None
+    e: dict[str, Any] = {"fault": fault.spec if fault else "none", "kind": fault.kind if fault else ""}
+    if r is None:
+        e.update(survived=False, detected=False, safe_state_ms=None, max_abs_error_mm=None,
+                 recovered=False, data_complete=False, error=error)
+        return e
+    d = r.data
+    t = d["t_s"]
+    modes = d["mode"]
+    err = np.abs(d["yd_m"] - d["y_true_m"]) * 1e3
+    finite_cmd = bool(np.all(np.isin(modes, [1, 2, 3, 4, 5])))
+    survived = not error and finite_cmd and run.status in ("complete", "incomplete") and (
+        run.status == "complete" or "stopped safely" in run.reason)
+    e["survived"] = bool(survived)
+    e["status"] = run.status
+    e["reason"] = run.reason
+    loop = run.metrics.get("loop", {})
+    e["io_errors"] = loop.get("io_errors", 0)
+    e["overruns"] = loop.get("overruns", 0)
+    e["rmse_mm"] = run.metrics.get("rmse_mm")
+    if fault is not None and base is not None and e["rmse_mm"] is not None and base.get("rmse_mm") is not None:
+        e["delta_rmse_mm"] = e["rmse_mm"] - base["rmse_mm"]
+    # fault window on the tracking clock (the fault clock starts at the first write)
+    if fault is not None:
+        a = fault.start_s - t_track0
+        b = a + (fault.duration_s if math.isfinite(fault.duration_s) else t[-1] - a + Ts)
+    else:
+        a, b = 0.0, t[-1] + Ts
+    win = (t >= a) & (t < b + 1.0)
+    e["max_abs_error_mm"] = float(np.nanmax(err[win])) if np.any(win & np.isfinite(err)) else None
+    fb = d["fallback"]
+    in_fault = (t >= a) & (t < b + 0.5)
+    reasons = sorted({s.split(":")[0] for s in fb[in_fault] if s})
+    trips = [ev for ev in server.events if ev.kind == "watchdog"] if server is not None else []
+    onset = [ev for ev in server.events if ev.kind == "fault-on"] if server is not None else []
+    e["detected"] = bool(reasons) or bool(trips)
+    e["detected_by"] = reasons + (["watchdog"] if trips else [])
+    safe_ms = None
+    if fault is not None and fault.kind == "comms-loss" and trips and onset:
+        safe_ms = (trips[0].wall_s - onset[0].wall_s) * 1e3
+    elif fault is not None:
+        hit = np.nonzero(in_fault & (fb != ""))[0]
+        if hit.size:
+            safe_ms = float(max(t[hit[0]] - a, 0.0) * 1e3)
+    e["safe_state_ms"] = safe_ms
+    # recovered: over the last second the error is back near the baseline's
+    last = t >= t[-1] - 1.0
+    if base is not None and fault is not None and base.get("tail_rmse_mm") is not None:
+        tail = float(np.sqrt(np.nanmean(err[last] ** 2)))
+        e["tail_rmse_mm"] = tail
+        e["recovered"] = bool(tail <= 2.0 * base["tail_rmse_mm"] + 1.0)
+    else:
+        e["tail_rmse_mm"] = float(np.sqrt(np.nanmean(err[last] ** 2)))
+        e["recovered"] = True
+    e["data_complete"] = bool(t.size == n_expected and np.all(np.isfinite(t))
+                              and (run.dir / "timeseries.parquet").exists()
+                              and (run.dir / "metrics.json").exists())
+    e["samples"] = int(t.size)
+    return e
+
+
+def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
+                 watchdog_s: float = 0.1, faults: list[Fault] | None = None,
+                 echo: Callable[[str], None] = print) -> dict[str, Any]:
+    """Run the campaign (see the module docstring); returns the faults.json content."""
+    from pneumpc.experiments.records import check_writable
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.experiments.runner import write_json
+    from pneumpc.rig.io import ModbusIO
+    from pneumpc.rig.runner import run_on_rig
+    from pneumpc.rig.server import RigServer
+
+    out = check_writable(out_dir)
+    cfg = get_experiment(REFERENCE[circuit])
+    Ts = float(cfg.params.timing.Ts)
+    t_track0 = 6.4 if circuit == "VC" else 0.0      # fault clock: the VC pre-charge comes first
+    faults = faults if faults is not None else campaign_faults(circuit, t_track0 + 1.0, 1.5)
+    n_expected = int(round(duration_s / Ts)) + 1
+    entries: list[dict[str, Any]] = []
+    base: dict[str, Any] | None = None
+    t_begin = time.time()
+    for fault in [None, *faults]:
+        name = "baseline" if fault is None else fault.spec.replace(":", "_")
+        srv = RigServer(circuit, cfg.params, cfg.plant, port=0, watchdog_s=watchdog_s,
+                        faults=() if fault is None else (fault,), seed=cfg.seed).start()
+        run, error = None, ""
+        try:
+            io = ModbusIO("127.0.0.1", srv.port, circuit, Ts)
+            run = run_on_rig(cfg, io, out / name, duration_s=duration_s, force=True,
+                             figures=False, faults=() if fault is None else (fault,))
+        except Exception as exc:  # noqa: BLE001 - a crash is what the campaign looks for
+            error = f"{type(exc).__name__}: {exc}"
+        finally:
+            srv.stop()
+        # the pre-charge's end on the fault clock (VC): its measured length
+        if run is not None and circuit == "VC":
+            t_track0_run = float(run.result.init_time_s)
+        else:
+            t_track0_run = 0.0
+        e = _entry(fault, run, srv, base, t_track0_run, n_expected, Ts, error)
+        if fault is None:
+            base = e
+        else:
+            entries.append(e)
+        echo(f"{e['fault']:<32} survived={e['survived']!s:<5} detected={e['detected']!s:<5} "
+             f"max|e|={_f(e['max_abs_error_mm'])} mm  rmse={_f(e.get('rmse_mm'))} mm")
+    doc = {
+        "circuit": circuit, "experiment": cfg.name, "duration_s": duration_s,
+        "watchdog_ms": watchdog_s * 1e3, "io": "modbus (virtual rig on 127.0.0.1)",
+        "baseline": base, "faults": entries, "wall_time_s": time.time() - t_begin,
+        "kinds": sorted({e["kind"] for e in entries}),
+    }
+    write_json(out / "faults.json", doc)
+    md = _summary_md(doc)
+    (out / "faults.md").write_text(md)
+    (out / "faults.html").write_text(_summary_html(doc))
+    return doc
+
+
+def _f(v: Any, spec: str = ".2f") -> str:
+    return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+
+def _rows(doc: dict[str, Any]) -> list[list[str]]:
+    rows = []
+    for e in doc["faults"]:
+        rows.append([e["fault"], "yes" if e["survived"] else "NO", "yes" if e["detected"] else "no",
+                     ", ".join(e.get("detected_by", [])) or "—", _f(e["safe_state_ms"], ".0f"),
+                     _f(e["max_abs_error_mm"]), _f(e.get("rmse_mm")), _f(e.get("delta_rmse_mm"), "+.2f"),
+                     "yes" if e["recovered"] else "no", "yes" if e["data_complete"] else "NO"])
+    return rows
+
+
+_HEAD = ["fault", "survived", "detected", "by", "safe state [ms]", "max abs error [mm]",
+         "RMSE [mm]", "ΔRMSE [mm]", "recovered", "data complete"]
+
+
+def _verdict(doc: dict[str, Any]) -> list[str]:
+    base = doc["baseline"] or {}
+    out = [f"Baseline (no fault): RMSE {_f(base.get('rmse_mm'))} mm over {doc['duration_s']:g} s."]
+    worse = [e for e in doc["faults"] if (e.get("delta_rmse_mm") or 0) > 0.5]
+    worse.sort(key=lambda e: -(e.get("delta_rmse_mm") or 0))
+    if worse:
+        out.append("Faults that degrade tracking (RMSE more than 0.5 mm above the baseline): "
+                   + "; ".join(f"{e['fault']} (+{e['delta_rmse_mm']:.2f} mm)" for e in worse) + ".")
+    mild = [e["fault"] for e in doc["faults"] if e not in worse]
+    if mild:
+        out.append("Within 0.5 mm of the baseline: " + ", ".join(mild) + ".")
+    bad = [e["fault"] for e in doc["faults"] if not (e["survived"] and e["data_complete"])]
+    out.append("Every fault survived with complete data." if not bad else
+               "NOT survived or incomplete: " + ", ".join(bad) + ".")
+    return out
+
+
+def _summary_md(doc: dict[str, Any]) -> str:
+    lines = [f"# Fault campaign: {doc['circuit']} ({doc['experiment']})", "",
+             f"Virtual rig over Modbus TCP on 127.0.0.1, watchdog {doc['watchdog_ms']:g} ms, "
+             f"{doc['duration_s']:g} s of tracking per run (SPEC 13).", ""]
+    lines += _verdict(doc) + [""]
+    lines.append("| " + " | ".join(_HEAD) + " |")
+    lines.append("|" + "---|" * len(_HEAD))
+    lines += ["| " + " | ".join(r) + " |" for r in _rows(doc)]
+    lines += ["", "max abs error: |yd - y_true| during the fault and 1 s after; safe state: time "
+              "from the fault's onset to the first fallback sample (comms-loss: to the rig's "
+              "watchdog switching every output off)."]
+    return "\n".join(lines) + "\n"
+
+
+def _summary_html(doc: dict[str, Any]) -> str:
+    esc = html.escape
+    head = "".join(f"<th>{esc(h)}</th>" for h in _HEAD)
+    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in _rows(doc))
+    verdict = "".join(f"<p>{esc(v)}</p>" for v in _verdict(doc))
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>Fault campaign "
+            f"{esc(doc['circuit'])}</title><style>body{{font-family:sans-serif;margin:2em}}"
+            f"table{{border-collapse:collapse}}td,th{{border:1px solid #999;padding:3px 8px}}"
+            f"</style></head><body><h1>Fault campaign: {esc(doc['circuit'])} "
+            f"({esc(doc['experiment'])})</h1>{verdict}<table><tr>{head}</tr>{body}</table>"
+            f"</body></html>\n")

@@ -1,0 +1,426 @@
+"""The real-time loop: a registry experiment against a rig at Ts = 10 ms (SPEC 13).
+
+:func:`run_on_rig` is ``pneumpc rig run``. Per sample ``k`` (absolute
+deadline ``t_0 + k Ts``: coarse sleep, then spin for the last stretch):
+
+1. write the outputs decided in the previous period (the software delay is
+   the loop's own: a decision is written at the next deadline, SPEC 3);
+2. read the sensors;
+3. :meth:`pneumpc.loop.ControlLoop.decide` -- the same step as
+   ``pneumpc run`` (with the stuck-sensor detector on);
+4. hand the row to the recorder thread (Parquet parts, ``status.json``).
+
+An I/O error gives the safe state for that sample (M1, every output off,
+shown to the controller) and a reconnection attempt at the next deadline; a
+decision that finished after the next deadline (an **overrun**) is
+discarded, the missed samples are recorded as safe samples and the outputs
+go off. Both are counted and their reasons recorded (``fallback``). Garbage
+collection is frozen during the loop; real-time scheduling (SCHED_FIFO) is
+used only if the OS allows it. Ctrl-C (or SIGTERM) writes every output off
+at once and keeps the data. The time series, metrics (with ``loop``, SPEC
+13) and figure are those of ``pneumpc run``.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from pneumpc.closedloop import COLUMNS, ClosedLoopResult, check_pairing, result_config
+from pneumpc.errors import PneumpcInputError
+from pneumpc.loop import ControlLoop, StuckSensorDetector
+from pneumpc.rig.io import RigIOError
+from pneumpc.signals import OUTPUTS_OFF
+
+__all__ = ["run_on_rig", "RigRun", "loop_summary", "LOOP_COLUMNS"]
+
+#: extra columns of a rig run's time series [ms, -]
+LOOP_COLUMNS = ("period_ms", "compute_ms", "io_ms", "rig_k", "overrun")
+_SPIN_S = 0.0015     # spin this long before a deadline (sleep before)
+
+
+@dataclass
+class RigRun:
+    """What :func:`run_on_rig` produced.
+
+    Attributes
+    ----------
+    dir : Path
+        Run folder.
+    status : str
+        "complete" or "incomplete" (interrupted, or stopped safely after a
+        link loss).
+    metrics : dict
+        metrics.json content (``loop`` included).
+    result : ClosedLoopResult
+        The recorded time series.
+    reason : str
+        Why the run stopped early ("" if it did not).
+    """
+
+    dir: Path
+    status: str
+    metrics: dict[str, Any]
+    result: ClosedLoopResult
+    reason: str = ""
+    events: list[Any] = field(default_factory=list)
+
+
+def _stats(a: np.ndarray) -> dict[str, float]:
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "max": float(np.max(a))}
+
+
+def loop_summary(data: dict[str, np.ndarray], *, n_io_errors: int, rt: str,
+                 reconnects: int = 0) -> dict[str, Any]:
+    """The ``loop`` key of metrics.json (SPEC 13): period, compute and I/O times [ms],
+    overruns and their fraction, I/O errors, the scheduling used."""
+    n = int(data["period_ms"].size)
+    over = int(np.sum(data["overrun"])) if n else 0
+    return {
+        "period_ms": _stats(data["period_ms"]),
+        "compute_ms": _stats(data["compute_ms"]),
+        "io_ms": _stats(data["io_ms"]),
+        "overruns": over,
+        "overrun_fraction": over / n if n else math.nan,
+        "io_errors": int(n_io_errors),
+        "reconnects": int(reconnects),
+        "samples": n,
+        "scheduling": rt,
+    }
+
+
+def _realtime_scheduling() -> str:
+    """Ask for SCHED_FIFO (priority 10) if the OS allows it; say what we got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # type: ignore[attr-defined]
+        return "SCHED_FIFO"
+    except (AttributeError, PermissionError, OSError):
+        return "SCHED_OTHER (real-time scheduling not permitted)"
+
+
+def _restore_scheduling(rt: str) -> None:
+    if rt == "SCHED_FIFO":
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+        except (AttributeError, PermissionError, OSError):
+            pass
+
+
+class _Writer(threading.Thread):
+    """The recorder on its own thread: the loop only puts rows in a queue."""
+
+    def __init__(self, rec: Any) -> None:
+        super().__init__(daemon=True, name="rig-recorder")
+        self.rec = rec
+        self.q: queue.SimpleQueue = queue.SimpleQueue()
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            try:
+                kind, payload = item
+                if kind == "row":
+                    self.rec.on_sample(payload)
+                else:
+                    self.rec.update(**payload)
+            except BaseException as exc:  # noqa: BLE001 - reported after the run
+                self.error = exc
+
+    def stop(self) -> None:
+        self.q.put(None)
+        self.join(timeout=30)
+
+
+def _sleep_until(deadline: float) -> float:
+    """Sleep, then spin, until ``deadline`` (perf_counter) [s]; return the wake time."""
+    now = time.perf_counter()
+    rest = deadline - now - _SPIN_S
+    if rest > 0:
+        time.sleep(rest)
+    while True:
+        now = time.perf_counter()
+        if now >= deadline:
+            return now
+
+
+def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | None = None,
+               force: bool = False, csv: bool = False, figures: bool = True,
+               realtime: bool = True, faults: tuple = (), max_link_loss_s: float = 1.0,
+               progress: Callable[[int, int], None] | None = None,
+               stop: threading.Event | None = None) -> RigRun:
+    """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : ExperimentConfig
+        The experiment (controller, setpoint, circuit).
+    io : RigIO
+        The backend (:func:`pneumpc.rig.io.open_io`); opened and closed here.
+    out_dir : path
+        Run folder (as ``pneumpc run``).
+    duration_s : float, optional
+        Tracking duration [s] (default: the experiment's).
+    realtime : bool
+        Absolute 10 ms deadlines (default). False runs back to back (tests:
+        with ``--io sim`` a run then equals ``pneumpc run`` sample for sample).
+    faults : tuple of Fault
+        Recorded in metrics.json (the backend injects them).
+    max_link_loss_s : float
+        Stop safely after this long without a successful read [s].
+    stop : threading.Event, optional
+        Set it to end the run early (safe state, data kept).
+
+    Raises
+    ------
+    PneumpcInputError
+        Bad duration, an unwritable or occupied ``out_dir``, an unreachable rig.
+    KeyboardInterrupt
+        After the outputs went off and the record was saved (incomplete).
+    """
+    from pneumpc._version import __version__
+    from pneumpc.experiments.build import make_parts
+    from pneumpc.experiments.config import config_fingerprint, config_to_dict, config_to_toml
+    from pneumpc.experiments.records import RunRecorder, prepare_run_dir
+    from pneumpc.experiments.runner import run_metrics, write_json
+
+    Ts = float(cfg.params.timing.Ts)
+    if duration_s is None:
+        n_steps = cfg.n_steps
+    else:
+        if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
+            raise PneumpcInputError(f"--duration {duration_s!r} must be a number of seconds > 0")
+        n_steps = min(int(round(duration_s / Ts)) + 1, cfg.n_steps)
+    run_dir = prepare_run_dir(out_dir, force=force)
+    _, controller, supervisor, setpoint = make_parts(cfg)
+    check_pairing(controller, cfg.circuit, Ts)
+    det = StuckSensorDetector(cfg.circuit, cfg.params, getattr(controller, "d", cfg.params.timing.delay))
+    loop = ControlLoop(controller, setpoint, n_steps=n_steps, Ts=Ts, circuit=cfg.circuit,
+                       supervisor=supervisor, detector=det)
+    loop.warmup()
+    io.open()                                   # unreachable rig: PneumpcInputError, exit 2
+    loop.start()
+
+    fp = config_fingerprint(cfg)
+    rec = RunRecorder(run_dir, experiment=cfg.name, fingerprint=fp, chunk_rows=500)
+    rec.start(config_to_toml(cfg), circuit=cfg.circuit, n_steps=n_steps,
+              overrides=list(cfg.overrides), rig=True)
+    writer = _Writer(rec)
+    writer.start()
+
+    cols: dict[str, list] = {c: [] for c in COLUMNS + LOOP_COLUMNS}
+    is_vc = cfg.circuit == "VC"
+    e0: dict[str, float] | None = None
+    e_pre0: float | None = None
+    init_time = init_energy = 0.0
+    n_io_errors = 0
+    last_ok = time.perf_counter()
+    last_meas = None
+    pending = None                  # outputs to write at the next deadline
+    status, reason = "complete", ""
+    interrupted: BaseException | None = None
+    rt = "none (back to back)"
+
+    def record(cmd: Any, reading: Any, period: float, compute: float, io_s: float,
+               overrun: bool) -> None:
+        nonlocal e0
+        m = reading.meas if reading is not None else None
+        e = reading.energy if reading is not None else {}
+        if e0 is None:
+            e0 = dict(e) if e else {}
+        pump = (e.get("pump_A", math.nan) + e.get("pump_B", math.nan)) if e else math.nan
+        valve = sum(e.get(k, math.nan) for k in ("CV1", "CV2", "EV1", "EV2")) if e else math.nan
+        pump0 = e0.get("pump_A", math.nan) + e0.get("pump_B", math.nan) if e0 else math.nan
+        valve0 = sum(e0.get(k, math.nan) for k in ("CV1", "CV2", "EV1", "EV2")) if e0 else math.nan
+        info = cmd.info
+        nan = math.nan
+        row = {
+            "t_s": cmd.k * Ts, "yd_m": cmd.yd, "y_m": float(m.y) if m else nan,
+            "y_true_m": float(reading.y_true) if reading else nan,
+            "v_true_m_s": float(reading.v_true) if reading else nan,
+            "pa_Pa": float(m.pa) if m else nan, "pb_Pa": float(m.pb) if m else nan,
+            "pt_Pa": float(m.pt) if (m and is_vc) else nan,
+            "n_a_rpm": float(m.n_a) if m else nan, "n_b_rpm": float(m.n_b) if m else nan,
+            "mode": int(cmd.mode), "pump_on": int(cmd.pump_on),
+            "e_pump_J": pump - pump0, "e_valve_J": valve - valve0,
+            "e_system_J": (pump + valve) - (pump0 + valve0),
+            "solve_ms": float(getattr(info, "solve_ms", nan)) if info is not None else nan,
+            "fallback": cmd.reason,
+            "period_ms": period * 1e3, "compute_ms": compute * 1e3, "io_ms": io_s * 1e3,
+            "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun),
+        }
+        for c in cols:
+            cols[c].append(row[c])
+        writer.q.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
+
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)     # the writer thread gives the GIL back within 0.5 ms
+    if realtime:
+        rt = _realtime_scheduling()
+    t_start = time.perf_counter() + 0.02
+    i = 0
+    prev_wake = math.nan
+    try:
+        io.safe()
+        while not loop.done:
+            if stop is not None and stop.is_set():
+                status, reason = "incomplete", "stopped"
+                break
+            deadline = t_start + i * Ts
+            wake = _sleep_until(deadline) if realtime else time.perf_counter()
+            period = wake - prev_wake if realtime else math.nan
+            prev_wake = wake
+            io_s = 0.0
+            err = ""
+            try:
+                if pending is not None:
+                    io_s += io.write(pending)
+                reading = io.read()
+                io_s += reading.io_s
+                last_ok = time.perf_counter()
+            except RigIOError as exc:
+                reading, err = None, f"I/O error: {exc}"
+                n_io_errors += 1
+            t_io = time.perf_counter()
+            if err:
+                cmd = loop.safe_command(last_meas, err)
+                pending = cmd.outputs
+                if cmd.phase == "track":
+                    record(cmd, None, period, 0.0, t_io - wake, False)
+                if time.perf_counter() - last_ok > max_link_loss_s:
+                    status, reason = "incomplete", (f"link lost for more than {max_link_loss_s:g} s; "
+                                                    f"stopped safely")
+                    break
+                i += 1
+                continue
+            last_meas = reading.meas
+            was_pre = loop.phase == "precharge"
+            if was_pre and e_pre0 is None:
+                e_pre0 = sum(reading.energy.values())
+            cmd = loop.decide(reading.meas)
+            t_done = time.perf_counter()
+            if cmd.phase == "track" and cmd.k == 0 and is_vc:
+                init_time = loop.precharge_time_s
+                init_energy = sum(reading.energy.values()) - (e_pre0 or 0.0)
+                writer.q.put(("status", {"init_time_s": init_time, "init_energy_J": init_energy}))
+            late = realtime and t_done > deadline + Ts
+            if late:
+                # the decision missed its deadline: safe outputs, missed samples recorded as safe
+                pending = None
+                if cmd.phase == "track":
+                    record(cmd, reading, period, t_done - t_io, io_s, True)
+                missed = int((t_done - deadline) // Ts)
+                for _ in range(missed - 1):
+                    if loop.done:
+                        break
+                    s = loop.safe_command(reading.meas, "overrun")
+                    if s.phase == "track":
+                        record(s, None, math.nan, 0.0, 0.0, True)
+                pending = OUTPUTS_OFF
+                i += missed
+                continue
+            pending = cmd.outputs
+            if cmd.phase == "track":
+                record(cmd, reading, period, t_done - t_io, io_s, False)
+                if progress is not None and cmd.k % 50 == 0:
+                    progress(cmd.k, n_steps)
+            i += 1
+        else:
+            # the last decision is written at the next deadline and held one period
+            if realtime:
+                _sleep_until(t_start + i * Ts)
+            try:
+                if pending is not None:
+                    io.write(pending)
+                if realtime:
+                    _sleep_until(t_start + (i + 1) * Ts)
+                io.read()
+            except RigIOError:
+                pass
+    except BaseException as exc:  # Ctrl-C, SIGTERM, a failure: outputs off first
+        io.safe()
+        interrupted = exc
+        status = "incomplete"
+        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+    finally:
+        io.safe()
+        _restore_scheduling(rt)
+        sys.setswitchinterval(old_switch)
+        gc.enable()
+        gc.unfreeze()
+    events = list(getattr(getattr(io, "twin", None), "events", []))
+    reconnects = int(getattr(io, "reconnects", 0))
+    io.close()
+    writer.stop()
+
+    data = {c: np.asarray(cols[c], dtype=np.int64 if c in ("mode", "pump_on", "rig_k", "overrun")
+                          else (str if c == "fallback" else np.float64)) for c in cols}
+    if data["fallback"].size == 0:
+        data["fallback"] = np.asarray([], dtype=str)
+    result = ClosedLoopResult(
+        data={c: data[c] for c in COLUMNS}, circuit=cfg.circuit, Ts=Ts, init_time_s=init_time,
+        init_energy_J=init_energy,
+        energy_J={k: float(data[c][-1]) if data[c].size else math.nan
+                  for k, c in (("pump", "e_pump_J"), ("valve", "e_valve_J"), ("system", "e_system_J"))},
+        config=result_config(controller, cfg.circuit, n_steps, Ts, 0.0),
+    )
+    for c in LOOP_COLUMNS:
+        result.data[c] = data[c]
+    import pandas as pd
+
+    df = pd.DataFrame({c: data[c] for c in COLUMNS + LOOP_COLUMNS})
+    rec.close("incomplete", reason=reason or "loop finished; writing metrics", csv=False)
+    df.to_parquet(run_dir / "timeseries.parquet", index=False)   # the loop's record is authoritative
+    if csv:
+        df.to_csv(run_dir / "timeseries.csv", index=False)
+    metrics: dict[str, Any] = {}
+    if len(df) >= 2:
+        try:
+            metrics = run_metrics(cfg, df, result)
+        except Exception as exc:  # noqa: BLE001 - a short or broken record still keeps its data
+            metrics = {"experiment": cfg.name, "circuit": cfg.circuit,
+                       "metrics_error": f"{type(exc).__name__}: {exc}"}
+    else:
+        metrics = {"experiment": cfg.name, "circuit": cfg.circuit}
+    metrics["loop"] = loop_summary(data, n_io_errors=n_io_errors, rt=rt, reconnects=reconnects)
+    metrics["rig"] = {
+        "io": type(io).__name__, "realtime": realtime, "faults": [f.spec for f in faults],
+        "stuck_detected": sorted({r.split(":")[1].split()[0] for r in data["fallback"]
+                                  if r.startswith("stuck sensor")}),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "cpus": os.cpu_count(),
+        "recorder_error": repr(writer.error) if writer.error else "",
+    }
+    metrics.update(complete=status == "complete", status=status, reason=reason, fingerprint=fp,
+                   pneumpc_version=__version__, config=config_to_dict(cfg))
+    write_json(run_dir / "metrics.json", metrics)
+    if figures and len(df) >= 2 and "rmse_mm" in metrics:
+        from pneumpc.experiments.figures import plot_test, save_figure
+
+        save_figure(plot_test(df, metrics, title=f"{cfg.name} (rig)"), run_dir / f"{cfg.name}.png")
+    rec.update(status=status, reason=reason)
+    if interrupted is not None and not isinstance(interrupted, Exception):
+        raise interrupted
+    if isinstance(interrupted, Exception) and not isinstance(interrupted, RigIOError):
+        raise interrupted
+    return RigRun(run_dir, status, metrics, result, reason, events)
+

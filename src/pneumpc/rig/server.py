@@ -1,0 +1,385 @@
+"""The virtual rig: the twin in real time behind a Modbus TCP server (SPEC 13).
+
+``pneumpc rig serve`` runs :class:`RigServer`: a ticker thread advances the
+twin (:class:`~pneumpc.rig.twin.TwinRig`) every ``Ts`` against absolute
+deadlines, and a small Modbus TCP server (one thread per connection,
+device id 1) serves
+
+* coils 0..5 (read/write; FC 1, 5, 15): CV1, CV2, EV1, EV2, pump A on,
+  pump B on (VC: coil 4 is the tank pump, coil 5 unused);
+* input registers 0..35 (FC 4): the sensors, energy meters and status of
+  :data:`pneumpc.rig.twin.REGISTERS` (``pneumpc rig registers`` prints them).
+
+Rules a valve terminal keeps:
+
+* **watchdog** -- no write to the coils for ``watchdog_s`` (reads do not
+  feed it): every output off, ``status`` bit 0 set until the next write;
+* **one writer** -- while a connection is writing (connected, last write
+  within the watchdog time) a write from another one gets exception 6
+  (server device busy); reads are open to all;
+* a writer after more than a second without writes starts a new
+  **session**: the twin is put back at rest (so repeated runs start alike)
+  and the fault clock restarts at its first write; a controller that
+  reconnects within a run keeps the rig as it is.
+
+Modbus TCP has no authentication: the server binds to 127.0.0.1 unless told
+otherwise. The server is written here rather than on pymodbus's server
+(whose datastore API is mid-migration in 3.x and gives a request no
+connection identity for the one-writer rule); the pymodbus client is its
+test oracle (docs/decisions.md, D-R1).
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+import socket
+import struct
+import threading
+import time
+from typing import Any
+
+from pneumpc.errors import PneumpcInputError
+from pneumpc.rig.faults import Fault
+from pneumpc.rig.twin import N_REGISTERS, TwinEvent, TwinRig, encode_registers
+from pneumpc.signals import Outputs
+
+__all__ = ["RigServer", "N_COILS"]
+
+N_COILS = 6
+_EXC_ILLEGAL_FUNCTION = 1
+_EXC_ILLEGAL_ADDRESS = 2
+_EXC_ILLEGAL_VALUE = 3
+_EXC_BUSY = 6
+_EXC_GATEWAY_TARGET = 0x0B
+#: a writer after this long without writes starts a new session (the twin back at rest) [s];
+#: a controller reconnecting within a run keeps the rig as it is
+_NEW_SESSION_S = 1.0
+
+
+class RigServer:
+    """The virtual rig (see the module docstring).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    params : SystemParams
+        Rig parameters.
+    options : PlantOptions, optional
+        Simulator options.
+    host : str
+        Address to bind (127.0.0.1 by default; anything else exposes an
+        unauthenticated protocol).
+    port : int
+        TCP port (0: any free one, see :attr:`port` after :meth:`start`).
+    faults : sequence of Fault
+        Faults to inject (times from each session's first write).
+    watchdog_s : float
+        Watchdog time-out [s].
+    delay_samples : int, optional
+        Output delay of the twin (default ``timing.d_hw``, see
+        :mod:`pneumpc.rig.twin`).
+    seed : int
+        Noise seed of the twin.
+    """
+
+    def __init__(self, circuit: str, params: Any, options: Any = None, *, host: str = "127.0.0.1",
+                 port: int = 5020, faults: "tuple[Fault, ...]" = (), watchdog_s: float = 0.1,
+                 delay_samples: int | None = None, seed: int = 0) -> None:
+        if not 0.005 <= watchdog_s <= 60:
+            raise PneumpcInputError(f"watchdog = {watchdog_s * 1e3:g} ms must be within 5..60000 ms")
+        d = int(params.timing.d_hw) if delay_samples is None else int(delay_samples)
+        self.twin = TwinRig(circuit, params, options, faults=faults, delay_samples=d, seed=seed)
+        self.circuit = circuit
+        self.Ts = self.twin.Ts
+        self.host = host
+        self.port = int(port)
+        self.watchdog_s = float(watchdog_s)
+        self.lock = threading.Lock()
+        self.trips = 0
+        self.tripped = False
+        self.writer: int | None = None        # connection id of the active writer
+        self.last_write: float | None = None  # perf_counter of its last write
+        self.sessions = 0
+        self._regs = encode_registers(self._values())
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._sock: socket.socket | None = None
+        self._conns: dict[int, socket.socket] = {}
+        self._next_id = 1
+        self.ticks_behind = 0                 # periods the ticker had to catch up
+
+    # ------------------------------------------------------------------ life
+    def start(self) -> "RigServer":
+        """Bind, listen and start the ticker; returns self.
+
+        Raises
+        ------
+        PneumpcInputError
+            The port is in use or the address cannot be bound.
+        """
+        fam = socket.AF_INET6 if ":" in self.host else socket.AF_INET
+        s = socket.socket(fam, socket.SOCK_STREAM)
+        try:
+            s.bind((self.host, self.port))
+        except OSError as exc:
+            s.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise PneumpcInputError(
+                    f"port {self.port} on {self.host} is in use; stop what holds it or choose "
+                    f"another --port") from None
+            raise PneumpcInputError(
+                f"cannot bind {self.host}:{self.port} ({exc.strerror or exc}); check --host and "
+                f"--port") from None
+        s.listen(8)
+        s.settimeout(0.2)
+        self._sock = s
+        self.port = s.getsockname()[1]
+        for target in (self._tick_loop, self._accept_loop):
+            th = threading.Thread(target=target, daemon=True, name=f"rig-{target.__name__}")
+            th.start()
+            self._threads.append(th)
+        return self
+
+    def stop(self) -> None:
+        """Outputs off, close every connection and the listener, stop the threads."""
+        self._stop.set()
+        with self.lock:
+            self.twin.force_off()
+        for c in list(self._conns.values()):
+            try:
+                c.close()
+            except OSError:
+                pass
+        if self._sock is not None:
+            self._sock.close()
+        for th in self._threads:
+            th.join(timeout=1.0)
+
+    def __enter__(self) -> "RigServer":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    @property
+    def events(self) -> list[TwinEvent]:
+        """What the rig did on its own (watchdog trips, faults on/off, sessions)."""
+        return self.twin.events
+
+    # ------------------------------------------------------------------ twin
+    def _values(self) -> dict[str, float]:
+        status = (1 if self.tripped else 0) | (2 if self.writer is not None else 0)
+        return self.twin.register_values(status=status, trips=self.trips,
+                                         watchdog_s=self.watchdog_s)
+
+    def _watchdog(self, now: float) -> bool:
+        """Every output off if the writer has been silent too long; True if that changed
+        anything (call with the lock held)."""
+        if self.last_write is not None and now - self.last_write > self.watchdog_s:
+            if not self.twin.coils.off or self.writer is not None:
+                if not self.twin.coils.off:
+                    self.trips += 1
+                    self.tripped = True
+                    self.twin.events.append(TwinEvent("watchdog", self.twin.k, now))
+                self.twin.force_off()
+                self.writer = None
+                return True
+        return False
+
+    def _tick_loop(self) -> None:
+        Ts = self.Ts
+        nxt = time.perf_counter() + Ts
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            if now < nxt:
+                # coarse sleep; check the watchdog meanwhile so it trips within ~1 ms
+                time.sleep(min(nxt - now, 0.002))
+                with self.lock:
+                    if self._watchdog(time.perf_counter()):
+                        self._regs = encode_registers(self._values())
+                continue
+            with self.lock:
+                self._watchdog(now)
+                self.twin.tick(now)
+                self._regs = encode_registers(self._values())
+            nxt += Ts
+            if time.perf_counter() > nxt + 5 * Ts:   # far behind (machine overloaded): resync
+                self.ticks_behind += 1
+                nxt = time.perf_counter() + Ts
+
+    # ------------------------------------------------------------------ network
+    def _accept_loop(self) -> None:
+        assert self._sock is not None
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._sock.accept()
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            cid = self._next_id
+            self._next_id += 1
+            self._conns[cid] = conn
+            th = threading.Thread(target=self._serve, args=(conn, cid), daemon=True,
+                                  name=f"rig-conn-{cid}")
+            th.start()
+
+    def _serve(self, conn: socket.socket, cid: int) -> None:
+        try:
+            while not self._stop.is_set():
+                hdr = _recv_exact(conn, 7)
+                if hdr is None:
+                    return
+                tid, pid, length, unit = struct.unpack(">HHHB", hdr)
+                if length < 2 or length > 260:
+                    return                     # not Modbus TCP: drop the connection
+                pdu = _recv_exact(conn, length - 1)
+                if pdu is None:
+                    return
+                lost, delay = self._link_faults()
+                if lost:
+                    continue                   # comms-loss: the request vanishes
+                if delay > 0:
+                    time.sleep(delay)
+                resp = self._handle(unit, pdu, cid)
+                conn.sendall(struct.pack(">HHHB", tid, 0, len(resp) + 1, unit) + resp)
+        except OSError:
+            return
+        finally:
+            with self.lock:
+                if self.writer == cid:
+                    self.writer = None         # the watchdog still decides when outputs go off
+            self._conns.pop(cid, None)
+            try:
+                conn.close()
+            except OSError:
+                pass
+
+    def _link_faults(self) -> tuple[bool, float]:
+        lost, delay = False, 0.0
+        for f in self.twin.active_faults():
+            if f.kind == "comms-loss":
+                lost = True
+            elif f.kind == "comms-delay":
+                delay += f.value * 1e-3
+        return lost, delay
+
+    def _handle(self, unit: int, pdu: bytes, cid: int) -> bytes:
+        fc = pdu[0]
+        if unit != 1:
+            return bytes([fc | 0x80, _EXC_GATEWAY_TARGET])
+        try:
+            if fc == 0x01:
+                addr, count = struct.unpack(">HH", pdu[1:5])
+                if not 1 <= count <= 2000:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                if addr + count > N_COILS:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                with self.lock:
+                    bits = self.twin.coils.as_tuple()[addr:addr + count]
+                packed = sum(int(b) << i for i, b in enumerate(bits))
+                nbytes = (count + 7) // 8
+                return bytes([fc, nbytes]) + packed.to_bytes(nbytes, "little")
+            if fc == 0x04:
+                addr, count = struct.unpack(">HH", pdu[1:5])
+                if not 1 <= count <= 125:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                if addr + count > N_REGISTERS:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                with self.lock:
+                    regs = self._regs[addr:addr + count]
+                return bytes([fc, 2 * count]) + struct.pack(f">{count}H", *regs)
+            if fc in (0x05, 0x0F):
+                if fc == 0x05:
+                    addr, value = struct.unpack(">HH", pdu[1:5])
+                    if value not in (0xFF00, 0x0000):
+                        return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                    if addr >= N_COILS:
+                        return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                    new = {addr: value == 0xFF00}
+                    reply = pdu[:5]
+                else:
+                    addr, count, nbytes = struct.unpack(">HHB", pdu[1:6])
+                    if not 1 <= count <= 1968 or nbytes != (count + 7) // 8 \
+                            or len(pdu) < 6 + nbytes:
+                        return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                    if addr + count > N_COILS:
+                        return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                    raw = int.from_bytes(pdu[6:6 + nbytes], "little")
+                    new = {addr + i: bool((raw >> i) & 1) for i in range(count)}
+                    reply = pdu[:5]
+                if not self._write(cid, new):
+                    return bytes([fc | 0x80, _EXC_BUSY])
+                return reply
+        except struct.error:
+            return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+        return bytes([fc | 0x80, _EXC_ILLEGAL_FUNCTION])
+
+    def _write(self, cid: int, new: dict[int, bool]) -> bool:
+        now = time.perf_counter()
+        with self.lock:
+            self._watchdog(now)
+            if self.writer is not None and self.writer != cid and self._alive(self.writer):
+                return False                   # a second controller: refused
+            if self.writer is None or self.writer != cid:
+                quiet = self.last_write is None or now - self.last_write > _NEW_SESSION_S
+                if self.twin.k_first is not None and quiet:
+                    self.twin.reset()          # a new session starts at rest
+                self.sessions += 1
+                self.twin.events.append(TwinEvent("session", self.twin.k, now, f"conn {cid}"))
+            self.writer = cid
+            self.last_write = now
+            self.tripped = False
+            bits = list(self.twin.coils.as_tuple())
+            for i, b in new.items():
+                bits[i] = b
+            self.twin.write(Outputs(*bits))
+            self._regs = encode_registers(self._values())
+        return True
+
+
+    def _alive(self, cid: int) -> bool:
+        """True if connection ``cid`` is still open (a closed peer reads as EOF)."""
+        c = self._conns.get(cid)
+        if c is None:
+            return False
+        try:
+            return c.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) != b""
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
+
+
+def _recv_exact(conn: socket.socket, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        chunk = conn.recv(n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return buf
+
+
+def serve_forever(server: RigServer, *, status_every_s: float = 5.0,
+                  echo: Any = print) -> None:
+    """Run ``server`` until Ctrl-C / SIGTERM, printing a status line now and then."""
+    server.start()
+    try:
+        last = time.monotonic()
+        while True:
+            time.sleep(0.1)
+            if time.monotonic() - last >= status_every_s:
+                last = time.monotonic()
+                with server.lock:
+                    tw = server.twin
+                    m = tw.published
+                    echo(f"t = {tw.k * tw.Ts:8.2f} s  y = {m.y * 1e3:7.2f} mm  writer: "
+                         f"{'yes' if server.writer is not None else 'no '}  watchdog trips: "
+                         f"{server.trips}  sessions: {server.sessions}")
+    finally:
+        server.stop()
+        _ = math
