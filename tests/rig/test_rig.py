@@ -190,7 +190,8 @@ def test_comms_loss_in_process_reaches_the_safe_state_and_the_run_survives(tmp_p
     r = run_on_rig(DPC, io, tmp_path / "loss", duration_s=2.2, realtime=False, figures=False)
     assert r.status == "complete"
     assert r.metrics["loop"]["io_errors"] >= 25
-    assert any(e.kind == "watchdog" for e in io.twin.events)
+    # the rig's watchdog (100 ms = 10 samples) has every output off from then on
+    assert len(io.loss_off) == 30 and all(io.loss_off[10:]), io.loss_off
 
 
 def test_fault_grammar():

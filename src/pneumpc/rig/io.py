@@ -120,6 +120,9 @@ class SimIO:
         self._since_write = 0
         self._first = True
         self.trips = 0
+        #: the twin advances one period per read (the loop reads once per deadline)
+        self.advances_on_read = True
+        self.loss_off: list[bool] = []
 
     def open(self) -> None:
         self.twin.reset()
@@ -146,6 +149,8 @@ class SimIO:
                 tw.events.append(TwinEvent("watchdog", tw.k, time.perf_counter()))
             tw.tick(time.perf_counter())
         self._first = False
+        if any(f.kind == "comms-loss" for f in tw.active_faults()):
+            self.loss_off.append(tw.coils.off)   # outputs off at the rig, per lost sample
         self._link("read")
         e = tw.energy()
         tr = tw.truth()

@@ -300,6 +300,11 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
             except RigIOError as exc:
                 reading, err = None, f"I/O error: {exc}"
                 n_io_errors += 1
+                if getattr(io, "advances_on_read", False):
+                    try:            # the in-process twin keeps its clock through a lost link
+                        io.read()
+                    except RigIOError:
+                        pass
             t_io = time.perf_counter()
             if err:
                 cmd = loop.safe_command(last_meas, err)
