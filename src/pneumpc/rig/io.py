@@ -262,7 +262,9 @@ class ModbusIO:
 
         try:
             self._connect(1.0)
+            self.client.comm_params.timeout_connect = 1.0    # the handshake may take its time
             regs = self._call("read_input_registers", 0, count=N_REGISTERS)
+            self.client.comm_params.timeout_connect = self.timeout_s
         except RigIOError as exc:
             self.close()
             raise PneumpcInputError(

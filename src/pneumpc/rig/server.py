@@ -109,6 +109,7 @@ class RigServer:
         self._conns: dict[int, socket.socket] = {}
         self._next_id = 1
         self.ticks_behind = 0                 # periods the ticker had to catch up
+        self.scheduling = ""                  # what the ticker thread got
 
     # ------------------------------------------------------------------ life
     def start(self) -> "RigServer":
@@ -189,6 +190,7 @@ class RigServer:
         return False
 
     def _tick_loop(self) -> None:
+        self.scheduling = _realtime_thread()
         Ts = self.Ts
         nxt = time.perf_counter() + Ts
         while not self._stop.is_set():
@@ -228,6 +230,7 @@ class RigServer:
             th.start()
 
     def _serve(self, conn: socket.socket, cid: int) -> None:
+        _realtime_thread()
         try:
             while not self._stop.is_set():
                 hdr = _recv_exact(conn, 7)
@@ -352,6 +355,18 @@ class RigServer:
             return True
         except OSError:
             return False
+
+
+def _realtime_thread() -> str:
+    """SCHED_FIFO (priority 20) for the calling thread if the OS allows it, like a valve
+    terminal's firmware; otherwise the normal scheduler. Returns what it got."""
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))  # type: ignore[attr-defined]
+        return "SCHED_FIFO"
+    except (AttributeError, PermissionError, OSError):
+        return "SCHED_OTHER"
 
 
 def _recv_exact(conn: socket.socket, n: int) -> bytes | None:
