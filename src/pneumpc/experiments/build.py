@@ -15,7 +15,7 @@ The one place that knows which classes an :class:`ExperimentConfig` maps to:
 * VC: :class:`pneumpc.control.TankSupervisor` with ``cfg.params.tank``
   (pre-charge, then the 150/200 kPa hysteresis during tracking);
 * setpoint: :func:`pneumpc.experiments.trajectory.standard_setpoint` with
-  ``cfg.n_patterns``.
+  ``cfg.n_patterns`` and ``cfg.idle_s`` (idle gaps, SPEC 9).
 
 The record has ``cfg.n_steps = duration / Ts + 1`` samples, so it includes
 the sample at the end of the last working cycle (t = 7.5 s for the short
@@ -53,9 +53,10 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
         controller = base_cls(cfg.controller, cfg.model_params, cfg.circuit)
     supervisor = TankSupervisor(cfg.params.tank) if cfg.circuit == "VC" else None
     n = cfg.n_patterns
+    idle = cfg.idle_s
 
     def setpoint(t: Any) -> Any:
-        return standard_setpoint(t, n)
+        return standard_setpoint(t, n, idle)
 
     return plant, controller, supervisor, setpoint
 

@@ -14,8 +14,9 @@ Keys (see :func:`allowed_keys`):
 
 * top level: ``variant`` (``"rig"``, the default, or ``"literal"``: see
   :mod:`pneumpc.experiments.variants`; applied before every other key),
-  ``n_patterns``, ``seed`` (measurement noise), ``init_in_totals``
-  (VC: count the tank pre-charge in the energy totals);
+  ``n_patterns``, ``idle_s`` (idle gap after each pattern [s], SPEC 9;
+  :mod:`pneumpc.experiments.trajectory`), ``seed`` (measurement noise),
+  ``init_in_totals`` (VC: count the tank pre-charge in the energy totals);
 * ``controller.*``: the fields of whichever controller the experiment has
   (a tagged choice, :data:`CONTROLLER_KINDS`): ``controller.kind`` is
   ``"dvmpc"`` (:class:`pneumpc.control.config.DVMPCConfig`: ``Nm``,
@@ -76,7 +77,7 @@ __all__ = [
     "controller_kind",
 ]
 
-TOP_LEVEL_KEYS = ("variant", "n_patterns", "seed", "init_in_totals")
+TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
 SECTIONS = ("controller", "plant", "params", "model", "metrics")
 
 
@@ -135,6 +136,9 @@ class ExperimentConfig:
         tests, SPEC 7) or report it only separately (the long test).
     long : bool
         A long-duration comparison test (SPEC 6.3).
+    idle_s : float
+        Idle gap after each pattern [s], the setpoint holding 30 mm (SPEC 9,
+        duty cycles; 0 = the standard trajectory). At most 3600 s.
     overrides : tuple of str
         The ``KEY=VALUE`` changes applied to the registry entry, in order.
     """
@@ -152,6 +156,7 @@ class ExperimentConfig:
     model: tuple[tuple[str, Any], ...] = ()
     init_in_totals: bool = True
     long: bool = False
+    idle_s: float = 0.0
     overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -162,6 +167,11 @@ class ExperimentConfig:
             raise PneumpcConfigError(f"n_patterns = {n!r} is not allowed: it must be an integer in 0..1000")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise PneumpcConfigError(f"seed = {self.seed!r} is not allowed: it must be an integer >= 0")
+        idle = self.idle_s
+        if (isinstance(idle, bool) or not isinstance(idle, (int, float)) or not idle == idle
+                or not 0.0 <= idle <= 3600.0):
+            raise PneumpcConfigError(
+                f"idle_s = {idle!r} is not allowed: it must be a number of seconds in 0..3600")
         from pneumpc.experiments.variants import VARIANTS
 
         if self.variant not in VARIANTS:
@@ -184,7 +194,7 @@ class ExperimentConfig:
     @property
     def duration_s(self) -> float:
         """Tracking duration [s]."""
-        return trajectory_duration(self.n_patterns)
+        return trajectory_duration(self.n_patterns, self.idle_s)
 
     @property
     def n_steps(self) -> int:
@@ -407,6 +417,7 @@ def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
         "long": cfg.long,
         "overrides": list(cfg.overrides),
         "n_patterns": cfg.n_patterns,
+        "idle_s": cfg.idle_s,
         "seed": cfg.seed,
         "init_in_totals": cfg.init_in_totals,
         "variant": cfg.variant,

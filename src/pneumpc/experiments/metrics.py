@@ -471,18 +471,21 @@ def replenishments(
 
 
 def energy_by_cycle_J(
-    t: np.ndarray, e_system: np.ndarray, n_patterns: int, offset_J: float = 0.0
+    t: np.ndarray, e_system: np.ndarray, n_patterns: int, offset_J: float = 0.0,
+    idle_s: float = 0.0,
 ) -> list[float]:
     """Cumulative system energy after each completed working cycle [J].
 
-    Cycle i ends at ``1.5 + 3 i`` s; the value is the cumulative energy at
-    the last sample not after that instant, plus ``offset_J`` (the VC tank
-    pre-charge). Cycles that end after the record are left out.
+    Cycle i ends at ``1.5 + 3 i`` s, or ``1.5 + i (3 + idle_s)`` s with idle
+    gaps (a cycle is a pattern and the gap after it, SPEC 9); the value is
+    the cumulative energy at the last sample not after that instant, plus
+    ``offset_J`` (the VC tank pre-charge). Cycles that end after the record
+    are left out.
     """
     t = np.asarray(t, float)
     e = np.asarray(e_system, float)
     out = []
-    for tc in cycle_end_times(n_patterns):
+    for tc in cycle_end_times(n_patterns, idle_s):
         if tc > t[-1] + _EPS_T:
             break
         out.append(float(e[_idx_at_or_before(t, tc)] + offset_J))
@@ -535,6 +538,7 @@ def compute_metrics(
     upto_cycles: int | None = None,
     rules: MetricRules = MetricRules(),
     Ts: float | None = None,
+    idle_s: float = 0.0,
 ) -> dict[str, Any]:
     """Every metric of SPEC 7 for one run, keyed as ``metrics.json`` (SPEC 10.3).
 
@@ -563,6 +567,9 @@ def compute_metrics(
     Ts : float, optional
         Nominal sample period [s] (the runner passes ``params.timing.Ts``);
         by default the median sample spacing, rounded to 1 ns.
+    idle_s : float
+        Idle gap after each pattern [s] (SPEC 9; the run's ``idle_s`` key):
+        the moves, their SSE windows and the cycle ends follow the gaps.
 
     Returns
     -------
@@ -577,14 +584,15 @@ def compute_metrics(
     n_cycles = n_patterns
     if upto_cycles is not None:
         n_cycles = min(int(upto_cycles), n_patterns)
-        keep = t <= cycle_end_times(n_cycles)[-1] + _EPS_T if n_cycles > 0 else t <= 1.5 + _EPS_T
+        keep = (t <= cycle_end_times(n_cycles, idle_s)[-1] + _EPS_T if n_cycles > 0
+                else t <= 1.5 + _EPS_T)
         data = {c: _col(data, c)[keep] for c in _columns(data)}
         t = t[keep]
     y = _col(data, "y_m").astype(float)
     yd = _col(data, "yd_m").astype(float)
     mode = _col(data, "mode").astype(int)
     Ts = _nominal_Ts(t) if Ts is None else float(Ts)
-    mv = moves(n_cycles)
+    mv = moves(n_cycles, idle_s)
     sse = sse_analysis(t, y, yd, mode, mv, rules)
     os_ = overshoots_mm(t, y, mv, sse)
     values = [s.value_mm for s in sse]
@@ -622,13 +630,14 @@ def compute_metrics(
         "solve_time_ms": solve_time_stats(solve),
         "sdsse_mm": population_std(values),
         "energy_by_cycle_J": energy_by_cycle_J(
-            t, e_sys, n_cycles, float(init_energy_J) if circuit == "VC" else 0.0
+            t, e_sys, n_cycles, float(init_energy_J) if circuit == "VC" else 0.0, idle_s
         ),
         # extras
         "switches_per_s": switches / duration,
         "fallbacks": n_fallback,
         "duration_s": duration,
         "n_patterns": n_cycles,
+        "idle_s": float(idle_s),
         "sse_notes": [s.note for s in sse],
         "sse_windows_s": [list(s.window_s) for s in sse],
         "settled_at_s": [s.settled_s for s in sse],

@@ -259,6 +259,7 @@ def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
         init_in_totals=cfg.init_in_totals,
         rules=cfg.metrics,
         Ts=float(cfg.params.timing.Ts),
+        idle_s=cfg.idle_s,
     )
     m["long"] = cfg.long
     m["description"] = cfg.description

@@ -5,6 +5,16 @@ The standard test: 0 until 0.25 s, a 30 mm step, dwell until 1.5 s, then
 1 s, fall 70 mm in 0.5 s, dwell 1 s). Two patterns give the 7.5 s short
 test, 29 the 88.5 s DPC long test, 40 the VC long test.
 
+Idle time (SPEC 9, "idle time between cycles"): with ``idle_s > 0`` every
+pattern is followed by an idle gap of ``idle_s`` seconds during which the
+setpoint holds its last level (30 mm). A *working cycle* is then the 3 s
+pattern plus its gap, so cycle ``i`` ends at ``1.5 + i (3 + idle_s)`` s and
+a test with ``n`` patterns lasts ``1.5 + n (3 + idle_s)`` s. The dwells of
+the moves keep their length (1 s after each cycloid ends, the step's until
+1.5 s), so the SSE windows sit where they sit in a test without gaps,
+relative to their move; the gap comes after the fall's dwell. ``idle_s =
+0`` gives the standard trajectory bit for bit.
+
 Besides the setpoint itself this module names the breakpoints the metrics
 need (SPEC 7): every *move* (the step, then each cycloid) with the time its
 dwell ends, and the SSE window of that dwell.
@@ -26,6 +36,7 @@ __all__ = [
     "moves",
     "Move",
     "cycle_end_times",
+    "cycle_period",
     "PATTERN_DURATION_S",
     "STEP_TIME_S",
     "FIRST_DWELL_END_S",
@@ -72,17 +83,39 @@ def cycloid(tau: np.ndarray | float, height: float, duration: float) -> np.ndarr
     return float(s) if np.ndim(s) == 0 else s
 
 
-def trajectory_duration(n_patterns: int) -> float:
-    """Length of a test with ``n_patterns`` cycloidal patterns [s] (1.5 s + 3 s each)."""
-    return FIRST_DWELL_END_S + _check_n(n_patterns) * PATTERN_DURATION_S
+def _check_idle(idle_s: object) -> float:
+    if (isinstance(idle_s, bool) or not isinstance(idle_s, (int, float, np.integer, np.floating))
+            or not math.isfinite(idle_s) or idle_s < 0):
+        raise PneumpcConfigError(f"idle_s = {idle_s!r} must be a finite number of seconds >= 0")
+    return float(idle_s)
 
 
-def standard_setpoint(t: np.ndarray | float, n_patterns: int = 2) -> np.ndarray | float:
+def cycle_period(idle_s: float = 0.0) -> float:
+    """Length of one working cycle [s]: the 3 s pattern plus the idle gap ``idle_s`` [s]."""
+    return PATTERN_DURATION_S + _check_idle(idle_s)
+
+
+def trajectory_duration(n_patterns: int, idle_s: float = 0.0) -> float:
+    """Length of a test with ``n_patterns`` cycloidal patterns [s]: 1.5 s + (3 s + ``idle_s``) each.
+
+    Parameters
+    ----------
+    n_patterns : int
+        Number of working cycles.
+    idle_s : float
+        Idle gap after each pattern [s] (0: the standard test).
+    """
+    return FIRST_DWELL_END_S + _check_n(n_patterns) * cycle_period(idle_s)
+
+
+def standard_setpoint(t: np.ndarray | float, n_patterns: int = 2,
+                      idle_s: float = 0.0) -> np.ndarray | float:
     """Setpoint ``yd(t)`` of SPEC 6.1 [m].
 
     0 until 0.25 s, a 30 mm step, dwell to 1.5 s, then ``n_patterns`` times:
     a 0.5 s cycloid up 70 mm (to 100 mm), dwell 1 s, a 0.5 s cycloid back to
     30 mm, dwell 1 s. After the last pattern the setpoint stays at 30 mm.
+    With ``idle_s > 0`` each pattern is followed by ``idle_s`` seconds at 30 mm.
 
     Parameters
     ----------
@@ -90,6 +123,8 @@ def standard_setpoint(t: np.ndarray | float, n_patterns: int = 2) -> np.ndarray 
         Time [s].
     n_patterns : int
         Number of cycloidal patterns (2 for the standard 7.5 s test).
+    idle_s : float
+        Idle gap after each pattern [s] (SPEC 9; 0 = the standard trajectory).
 
     Returns
     -------
@@ -97,12 +132,13 @@ def standard_setpoint(t: np.ndarray | float, n_patterns: int = 2) -> np.ndarray 
         Setpoint position [m].
     """
     n_patterns = _check_n(n_patterns)
+    period = cycle_period(idle_s)  # 3.0 exactly without gaps: the standard arithmetic
     tt = np.asarray(t, dtype=np.float64)
     yd = np.where(tt >= STEP_TIME_S, STEP_HEIGHT_M, 0.0)
     rel = tt - FIRST_DWELL_END_S
-    k = np.floor(rel / PATTERN_DURATION_S)
+    k = np.floor(rel / period)
     inside = (rel >= 0.0) & (k < n_patterns)
-    phase = rel - k * PATTERN_DURATION_S
+    phase = rel - k * period
     up = cycloid(np.minimum(phase, CYCLOID_DURATION_S), CYCLOID_HEIGHT_M, CYCLOID_DURATION_S)
     t_down = phase - (CYCLOID_DURATION_S + DWELL_S)
     down = cycloid(np.clip(t_down, 0.0, CYCLOID_DURATION_S), -CYCLOID_HEIGHT_M, CYCLOID_DURATION_S)
@@ -151,19 +187,25 @@ class Move:
         return (end - SSE_WINDOW_S, end)
 
 
-def moves(n_patterns: int = 2) -> list[Move]:
+def moves(n_patterns: int = 2, idle_s: float = 0.0) -> list[Move]:
     """The step and the ``2 * n_patterns`` cycloids of the standard setpoint.
 
     For the standard test (``n_patterns=2``) the dwells end at 1.5, 3.0,
     4.5, 6.0 and 7.5 s, so the SSE windows are 1.1-1.4, 2.6-2.9, 4.1-4.4,
     5.6-5.9 and 7.1-7.4 s (SPEC 7); long tests continue every 1.5 s.
+
+    With idle gaps (``idle_s`` [s]) the moves of pattern ``p`` start
+    ``p * idle_s`` later; every dwell keeps its 1 s, and the gap after a
+    pattern belongs to no move (the fall's SSE window stays 0.4-0.1 s before
+    the nominal end of its dwell, i.e. before the gap).
     """
     n_patterns = _check_n(n_patterns)
+    idle = _check_idle(idle_s)
     low, high = STEP_HEIGHT_M, STEP_HEIGHT_M + CYCLOID_HEIGHT_M
     out = [Move(0, "step", STEP_TIME_S, STEP_TIME_S, FIRST_DWELL_END_S, 0.0, low)]
     half = CYCLOID_DURATION_S + DWELL_S
     for j in range(2 * n_patterns):
-        start = FIRST_DWELL_END_S + j * half
+        start = FIRST_DWELL_END_S + j * half + (j // 2) * idle  # + 0.0: exact without gaps
         rise = j % 2 == 0
         out.append(
             Move(
@@ -179,7 +221,8 @@ def moves(n_patterns: int = 2) -> list[Move]:
     return out
 
 
-def cycle_end_times(n_patterns: int) -> np.ndarray:
-    """End time of each working cycle (one pattern) [s]: 4.5, 7.5, ..., 1.5 + 3 n."""
+def cycle_end_times(n_patterns: int, idle_s: float = 0.0) -> np.ndarray:
+    """End time of each working cycle (one pattern and its idle gap) [s]:
+    4.5, 7.5, ..., 1.5 + 3 n without gaps; ``1.5 + i (3 + idle_s)`` with them."""
     n = _check_n(n_patterns)
-    return FIRST_DWELL_END_S + PATTERN_DURATION_S * np.arange(1, n + 1, dtype=np.float64)
+    return FIRST_DWELL_END_S + cycle_period(idle_s) * np.arange(1, n + 1, dtype=np.float64)

@@ -94,16 +94,16 @@ from pneumpc.models.inline import (
 
 # ---------------------------------------------------------------- state
 (X_Y, X_V, X_PA, X_PB, X_PT, X_MA, X_MB, X_MT, X_EPA, X_EPB,
- X_MPUMPA, X_MPUMPB, X_MEV1, X_MEV2, X_MLEAK, X_MPL, X_MCV1, X_MCV2) = range(18)
-N_INT = 18
-X_FA, X_FB, X_FT, X_STUCK = range(18, 22)
-N_STATE = 22
+ X_MPUMPA, X_MPUMPB, X_MEV1, X_MEV2, X_MLEAK, X_MPL, X_MCV1, X_MCV2, X_MTLEAK) = range(19)
+N_INT = 19
+X_FA, X_FB, X_FT, X_STUCK = range(19, 23)
+N_STATE = 23
 
 # ---------------------------------------------------------------- options
 (O_DPC, O_RLAM, O_LEAK_C, O_LEAK_B, O_PL_C, O_PL_B, O_THERMAL, O_HA_A, O_HA_B,
  O_HA_T, O_TWALL, O_VEPS, O_INTERP, O_FILT_A, O_FILT_B, O_STALL_A, O_STALL_B,
- O_BLEND) = range(18)
-N_OPTS = 18
+ O_BLEND, O_TLEAK_C, O_TLEAK_B) = range(20)
+N_OPTS = 20
 
 # ---------------------------------------------------------------- status
 OK, ERR_NONFINITE, ERR_PRESSURE = 0, 1, 2
@@ -314,9 +314,18 @@ def derivatives(x, dx, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA, nB, drvA, drvB
         ha -= e
         hb += e
 
+    # VC tank leak -> atmosphere (plant.tank_leak_conductance; 0 = none): an ISO 6358
+    # orifice like the rod leak, carrying the tank gas's enthalpy out
+    mtleak = 0.0
+    if not dpc and opts[O_TLEAK_C] > 0.0:
+        Tup = (Tt if Pt >= Patm else T) if thermal else T1
+        mtleak = orifice_flow(Pt, Patm, opts[O_TLEAK_C], opts[O_TLEAK_C], opts[O_TLEAK_B],
+                              rho0, T0, Tup, r_lam, 0, 0.0)
+        ht -= _carried(mtleak, Tt, T)
+
     mdot_a = m3 - m4 - mpl
     mdot_b = m1 - m2 - mleak + mpl
-    mdot_t = 0.0 if dpc else qA - m3 - m1
+    mdot_t = 0.0 if dpc else qA - m3 - m1 - mtleak
 
     # --- pressures: SPEC 2.2 (fixed T) or the energy balance (thermal):
     # V dP/dt = K R (sum T_in mdot_in - T_c mdot_out) - K P dV/dt, i.e. the
@@ -359,6 +368,7 @@ def derivatives(x, dx, stuck, vdir, lock, cv1, cv2, ev1, ev2, nA, nB, drvA, drvB
     dx[X_MPL] = mpl
     dx[X_MCV1] = m3
     dx[X_MCV2] = m1
+    dx[X_MTLEAK] = mtleak
     flows[0] = m3
     flows[1] = m1
     flows[2] = m4

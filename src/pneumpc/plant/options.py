@@ -15,12 +15,20 @@ from typing import Any
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.params import _fail, _finite, _nonneg, _p, _positive
 
-__all__ = ["PlantOptions", "ROD_LEAK_CONDUCTANCE"]
+__all__ = ["PlantOptions", "ROD_LEAK_CONDUCTANCE", "TANK_LEAK_CONDUCTANCE_STUDY"]
 
 #: Rod-seal leak conductance of chamber B [m^3/(s Pa)] (assumed; docs/plant.md):
 #: with all valves closed at Pb ~ 300 kPa and F_p at the friction limit the payload
 #: creeps by stick-slip at ~30-100 um/s (measured, docs/plant.md).
 ROD_LEAK_CONDUCTANCE = 5.0e-13
+
+#: VC tank leak conductance used by the duty-cycle study [m^3/(s Pa)] (assumed;
+#: docs/decisions.md, "Studies: tank leak"): the closed, isothermal 2 L tank (plus
+#: tube) at 200 kPa then loses ~1.2 kPa per minute (time constant
+#: (V_t + V_t0) / (R T rho0 C) ~ 2.8 h), a tight but real set of push-in fittings,
+#: a pressure-sensor port and two valve seats. The plant default is 0 (no tank
+#: leak), which keeps every earlier result.
+TANK_LEAK_CONDUCTANCE_STUDY = 2.0e-12
 
 
 @dataclass(frozen=True)
@@ -40,6 +48,11 @@ class PlantOptions:
     rod_leak_conductance: float = _p(ROD_LEAK_CONDUCTANCE, "m^3/(s Pa)", "assumed",
                                      "chamber B rod-seal leak to atmosphere (0 = none)")
     rod_leak_b: float = _p(0.5, "-", "assumed", "critical pressure ratio of the rod-seal leak")
+    tank_leak_conductance: float = _p(0.0, "m^3/(s Pa)", "assumed",
+                                      "VC tank leak to atmosphere (fittings, sensor port), an "
+                                      "ISO 6358 orifice like the rod leak; 0 = none (default). "
+                                      "TANK_LEAK_CONDUCTANCE_STUDY is the duty-cycle study's value")
+    tank_leak_b: float = _p(0.5, "-", "assumed", "critical pressure ratio of the tank leak")
     piston_leak_conductance: float = _p(0.0, "m^3/(s Pa)", "assumed",
                                         "piston-seal leak between A and B (0 = none)")
     piston_leak_b: float = _p(0.5, "-", "assumed", "critical pressure ratio of the piston leak")
@@ -70,7 +83,8 @@ class PlantOptions:
     def __post_init__(self) -> None:
         _positive(self, "sub_step_s", "pump_flow_scale", "mass_scale",
                   "valve_conductance_scale")
-        _nonneg(self, "rod_leak_conductance", "piston_leak_conductance", "noise_y", "noise_p",
+        _nonneg(self, "rod_leak_conductance", "piston_leak_conductance", "tank_leak_conductance",
+                "noise_y", "noise_p",
                 "noise_n", "friction_scale", "stick_velocity")
         if self.sub_step_s > 1e-3 * (1 + 1e-12):
             _fail(self, "sub_step_s", self.sub_step_s,
@@ -85,7 +99,7 @@ class PlantOptions:
         r = _finite(self, "laminar_ratio")
         if not 0.0 < r <= 1.0:
             _fail(self, "laminar_ratio", r, "it must lie in (0, 1]")
-        for name in ("rod_leak_b", "piston_leak_b"):
+        for name in ("rod_leak_b", "piston_leak_b", "tank_leak_b"):
             b = _finite(self, name)
             if not 0.0 < b < 1.0:
                 _fail(self, name, b, "a critical pressure ratio must lie in (0, 1)")

@@ -135,6 +135,8 @@ class SimulatedPlant(Plant):
         o[kn.O_STALL_A] = params.pumps.A.stall_pressure
         o[kn.O_STALL_B] = params.pumps.B.stall_pressure
         o[kn.O_BLEND] = options.choke_blend
+        o[kn.O_TLEAK_C] = options.tank_leak_conductance
+        o[kn.O_TLEAK_B] = options.tank_leak_b
         self._opts = o
         self._tau_filter = tau
 
@@ -429,7 +431,8 @@ class SimulatedPlant(Plant):
         states) and cumulative since reset: ``pumped_in`` (by the pumps into the
         circuit), ``exhausted`` (EV1 + EV2), ``leaked`` (rod seal to atmosphere),
         ``piston_leak`` (A to B, internal), ``through_CV1``, ``through_CV2``,
-        ``exhausted_EV1``, ``exhausted_EV2``, and ``initial`` (chambers + tank at reset)."""
+        ``exhausted_EV1``, ``exhausted_EV2``, ``tank_leaked`` (VC tank to atmosphere,
+        ``plant.tank_leak_conductance``), and ``initial`` (chambers + tank at reset)."""
         x, x0 = self._x, self._x0
         return {
             "chamber_a": float(x[kn.X_MA]), "chamber_b": float(x[kn.X_MB]),
@@ -440,15 +443,16 @@ class SimulatedPlant(Plant):
             "exhausted_EV1": float(x[kn.X_MEV1]), "exhausted_EV2": float(x[kn.X_MEV2]),
             "leaked": float(x[kn.X_MLEAK]), "piston_leak": float(x[kn.X_MPL]),
             "through_CV1": float(x[kn.X_MCV1]), "through_CV2": float(x[kn.X_MCV2]),
+            "tank_leaked": float(x[kn.X_MTLEAK]),
         }
 
     def mean_flows(self) -> dict[str, float]:
         """Mean mass flows over the last period [kg/s]: ``CV1``, ``CV2`` (into the
         chambers), ``EV1``, ``EV2`` (out), ``rod_leak``, ``piston_leak``,
-        ``pump_A``, ``pump_B`` (delivered into the circuit)."""
+        ``pump_A``, ``pump_B`` (delivered into the circuit), ``tank_leak``."""
         x, x1, Ts = self._x, self._x_prev, self.Ts
         idx = {"CV1": kn.X_MCV1, "CV2": kn.X_MCV2, "EV1": kn.X_MEV1, "EV2": kn.X_MEV2,
-               "rod_leak": kn.X_MLEAK, "piston_leak": kn.X_MPL,
+               "rod_leak": kn.X_MLEAK, "piston_leak": kn.X_MPL, "tank_leak": kn.X_MTLEAK,
                "pump_A": kn.X_MPUMPA, "pump_B": kn.X_MPUMPB}
         if self._k == 0:
             return {k: 0.0 for k in idx}
