@@ -14,7 +14,7 @@ import pytest
 
 from pneumpc.control import layout as L
 from pneumpc.control.oracle import COMPARED, oracle_acceleration, oracle_rollout
-from pneumpc.control.predict_nb import rollout_nb
+from pneumpc.control.predict_nb import acceleration_at, rollout_nb
 from pneumpc.control.predict_np import rollout_np
 from pneumpc.params import DEFAULT_PARAMS
 
@@ -179,3 +179,68 @@ def test_vc_pump_switch_turns_on_inside_the_horizon():
     assert np.all(sp[:j] == 0.0) and np.all(sp[j:] == 1.0)
     assert np.all(traj[:j + 1, L.X_UA] == 0.0)              # u[j-1] recorded at j ...
     assert traj[j + 1, L.X_UA] == 4300.0                    # ... the switch drives the ARX
+
+
+# prediction forms (DVMPCConfig predict_substeps / friction_rule; docs/fidelity.md): the
+# compiled, vectorised and scalar transcriptions agree on them too, and the solvers
+# (exhaustive, branch and bound, scalar oracle) return the same optimum
+FORMS = [dict(substeps=4, friction_rule="literal", stick_velocity=1e-3),
+         dict(substeps=1, friction_rule="breakaway", stick_velocity=5e-3),
+         dict(substeps=6, friction_rule="breakaway", stick_velocity=2e-3)]
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("circuit", [L.DPC, L.VC])
+def test_prediction_forms_agree_across_transcriptions(form, circuit):
+    mp = L.model_array(DEFAULT_PARAMS, **form)
+    stick = form["stick_velocity"] if form["friction_rule"] == "breakaway" else None
+    rng = np.random.default_rng(31 + circuit + form["substeps"])
+    differs = 0
+    for _ in range(6):
+        prob = random_problem(rng, circuit, 3, 2)
+        # some states at creeping speed, where the breakaway rule differs from the literal
+        prob.x0[L.X_V] = rng.choice([prob.x0[L.X_V], 0.5 * stick if stick else 1e-4])
+        prob.x0[L.X_ACC] = acceleration_at(prob.x0[L.X_PA], prob.x0[L.X_PB], prob.x0[L.X_Y],
+                                           prob.x0[L.X_V], mp)
+        seqs = rng.integers(0, 5, (3, 3)).astype(np.int64)
+        d = prob.committed.size
+        cost_np, traj_np = rollout_np(prob.x0, prob.committed, prob.committed_sp, seqs, 2,
+                                      prob.yd, prob.wabs, prob.wE, circuit, mp, keep=True)
+        for r in range(seqs.shape[0]):
+            traj_nb = np.empty((d + 6 + 1, L.X_SIZE))
+            cost_nb = rollout_nb(prob.x0, prob.committed, prob.committed_sp, seqs[r], 2, prob.yd,
+                                 prob.wabs, prob.wE, circuit, mp, L.MODE_TABLE, traj_nb)
+            cost_py, traj_py = oracle_rollout(prob.x0, prob.committed, prob.committed_sp, seqs[r],
+                                              2, prob.yd, prob.wabs, prob.wE, circuit,
+                                              DEFAULT_PARAMS, form["substeps"], stick)
+            cols = list(COMPARED)
+            np.testing.assert_allclose(traj_nb[:, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
+            np.testing.assert_allclose(traj_np[:, r, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
+            assert cost_nb == pytest.approx(cost_py, rel=1e-12)
+            assert cost_np[r] == pytest.approx(cost_py, rel=1e-12)
+            # the form is in effect: the literal prediction differs
+            _, lit = oracle_rollout(prob.x0, prob.committed, prob.committed_sp, seqs[r], 2,
+                                    prob.yd, prob.wabs, prob.wE, circuit, DEFAULT_PARAMS)
+            differs += not np.array_equal(np.nan_to_num(lit[:, cols]), np.nan_to_num(traj_py[:, cols]))
+    assert differs > 0
+
+
+@pytest.mark.parametrize("circuit", [L.DPC, L.VC])
+def test_solvers_agree_with_prediction_forms(circuit):
+    from pneumpc.control.solvers import SOLVERS
+
+    mp = L.model_array(DEFAULT_PARAMS, substeps=4, friction_rule="breakaway", stick_velocity=2e-3)
+    solvers = {n: SOLVERS[n](mp, DEFAULT_PARAMS) for n in ("exhaustive", "bnb", "oracle")}
+    rng = np.random.default_rng(4 + circuit)
+    for _ in range(3):
+        prob = random_problem(rng, circuit, 2, 3)
+        res = {n: s.solve(prob) for n, s in solvers.items()}
+        assert list(res["bnb"].seq) == list(res["exhaustive"].seq) == list(res["oracle"].seq)
+        assert res["bnb"].cost == res["exhaustive"].cost
+        assert res["oracle"].cost == pytest.approx(res["bnb"].cost, rel=1e-12)
+
+
+def test_literal_forms_are_the_defaults():
+    assert np.array_equal(L.model_array(DEFAULT_PARAMS), MP)
+    with pytest.raises(Exception, match="friction_rule"):
+        L.model_array(DEFAULT_PARAMS, friction_rule="sticky")

@@ -78,6 +78,18 @@ class DVMPCConfig:
         Dead time of the ``"lag"`` and ``"setpoint"`` pump models after the
         command is in force [samples], >= 1 (the speed used over an interval
         is the one at its start).
+    predict_substeps : int
+        Explicit-Euler steps of the predicted pressures per sample (SPEC 5.2
+        step 1): 1 is the literal reading; more keep a small chamber from
+        overshooting (flows recomputed each sub-step, position and velocity
+        interpolated linearly within the sample) [-], 1..50.
+    friction_rule : {"literal", "breakaway"}
+        Friction of the prediction (SPEC 2.7 [resolved]): ``"literal"``, the
+        static branch only at a velocity of exactly 0; ``"breakaway"``, also
+        below ``stick_velocity_m_s`` (zero acceleration while the pneumatic
+        force is below static friction).
+    stick_velocity_m_s : float
+        Velocity threshold of the breakaway rule [m/s], >= 0.
 
     Costs are in metres and joules (SPEC 5.3): the cost is in m^2 (``e^2``),
     so the weights carry the units above; the source quotes them as numbers.
@@ -97,6 +109,9 @@ class DVMPCConfig:
     pump_model: str = "arx"
     pump_tau_s: float = 0.05
     pump_delay: int = 1
+    predict_substeps: int = 1
+    friction_rule: str = "literal"
+    stick_velocity_m_s: float = 1e-3
 
     def __post_init__(self) -> None:
         from pneumpc.control.solvers import SOLVERS
@@ -164,6 +179,20 @@ class DVMPCConfig:
                 f"pump_delay = {self.pump_delay!r} must be an integer 1..6 [samples after the "
                 f"pump command is in force]")
         object.__setattr__(self, "pump_delay", int(self.pump_delay))
+        if not _is_int(self.predict_substeps) or not 1 <= self.predict_substeps <= 50:
+            raise PneumpcConfigError(
+                f"predict_substeps = {self.predict_substeps!r} must be an integer 1..50 "
+                f"(1 = the literal explicit Euler at Ts)")
+        object.__setattr__(self, "predict_substeps", int(self.predict_substeps))
+        if self.friction_rule not in ("literal", "breakaway"):
+            raise PneumpcConfigError(
+                f"friction_rule = {self.friction_rule!r} is unknown; give 'literal' or 'breakaway'")
+        sv = self.stick_velocity_m_s
+        if (isinstance(sv, (bool, np.bool_)) or not isinstance(sv, numbers.Real)
+                or not math.isfinite(sv) or not 0.0 <= sv <= 0.1):
+            raise PneumpcConfigError(
+                f"stick_velocity_m_s = {sv!r} must be a velocity in m/s within [0, 0.1]")
+        object.__setattr__(self, "stick_velocity_m_s", float(sv))
         if self.delay is not None:
             if not _is_int(self.delay) or self.delay < 0:
                 raise PneumpcConfigError(f"delay = {self.delay!r} must be None or an integer >= 0")

@@ -104,7 +104,9 @@ class DVMPCController:
         params = prediction_params(params, config.pump_model, self.d, config.pump_tau_s,
                                    config.pump_delay)
         self.params = params
-        self.mp = L.model_array(params)
+        self.mp = L.model_array(params, substeps=config.predict_substeps,
+                                friction_rule=config.friction_rule,
+                                stick_velocity=config.stick_velocity_m_s)
         self.Ts = params.timing.Ts
         self.solver: Solver = SOLVERS[config.solver](self.mp, params)
         Np = config.Np

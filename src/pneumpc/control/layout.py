@@ -47,7 +47,12 @@ M_ARXD = 104            # 2 pumps: input delay (stored as float, used as int)
 M_FRS = 106             # friction static, 3
 M_FRP = 109             # friction dynamic v > 0, 6
 M_FRN = 115             # friction dynamic v < 0, 6
-M_SIZE = 121
+# prediction forms (DVMPCConfig, docs/fidelity.md): data, never module constants (numba
+# freezes globals into its cache)
+M_NSUB = 121            # explicit-Euler sub-steps of the pressures per Ts (1 = literal)
+M_FRULE = 122           # friction rule: 0 literal (static only at v == 0), 1 breakaway
+M_VSTICK = 123          # breakaway rule: |v| below this sticks while |F_p| < F_s [m/s]
+M_SIZE = 124
 
 # ---------------------------------------------------------------- state vector
 X_PA, X_PB, X_PT, X_Y, X_V = range(5)     # [Pa], [Pa], [Pa], [m], [m/s]
@@ -73,8 +78,15 @@ MODE_TABLE.setflags(write=False)
 T_CV1, T_CV2, T_EV1, T_EV2, T_PUMPA, T_PUMPB = range(6)
 
 
-def model_array(params: SystemParams) -> np.ndarray:
+def model_array(params: SystemParams, *, substeps: int = 1, friction_rule: str = "literal",
+                stick_velocity: float = 1e-3) -> np.ndarray:
     """All prediction parameters of ``params`` in one flat array (slots ``M_*``).
+
+    ``substeps`` (>= 1), ``friction_rule`` (``"literal"`` or ``"breakaway"``)
+    and ``stick_velocity`` [m/s] are the prediction forms of
+    :class:`pneumpc.control.config.DVMPCConfig` (``predict_substeps``,
+    ``friction_rule``, ``stick_velocity_m_s``); the defaults are the
+    literal SPEC 5.2 reading.
 
     Raises
     ------
@@ -113,5 +125,13 @@ def model_array(params: SystemParams) -> np.ndarray:
     mp[M_FRS:M_FRS + 3] = pk.fr_static
     mp[M_FRP:M_FRP + 6] = pk.fr_pos
     mp[M_FRN:M_FRN + 6] = pk.fr_neg
+    if int(substeps) < 1 or friction_rule not in ("literal", "breakaway") or not stick_velocity >= 0:
+        raise PneumpcConfigError(
+            f"prediction forms substeps={substeps!r}, friction_rule={friction_rule!r}, "
+            f"stick_velocity={stick_velocity!r}: need an integer >= 1, 'literal' or 'breakaway', "
+            f"and a velocity >= 0 [m/s]")
+    mp[M_NSUB] = int(substeps)
+    mp[M_FRULE] = 1.0 if friction_rule == "breakaway" else 0.0
+    mp[M_VSTICK] = float(stick_velocity)
     mp.setflags(write=False)
     return mp

@@ -50,11 +50,17 @@ def _ppower(n, p, pump):
     return w if w > 0.0 else 0.0          # D-C4: electrical power is never negative
 
 
-def oracle_acceleration(pa: float, pb: float, y: float, v: float, p: SystemParams) -> float:
-    """Step 8 of SPEC 5.2: pneumatic force, friction (v exactly 0 rule), Newton, stops."""
+def oracle_acceleration(pa: float, pb: float, y: float, v: float, p: SystemParams,
+                        stick_velocity: float | None = None) -> float:
+    """Step 8 of SPEC 5.2: pneumatic force, friction, Newton, stops.
+
+    Friction: the static branch at ``v == 0`` exactly (literal), or, with
+    ``stick_velocity`` [m/s] given (the breakaway rule), at ``|v| < stick_velocity``.
+    """
     geo, fr = p.geometry, p.friction
     Fp = pneumatic_force(pa, pb, geo.A_a, geo.A_b, p.gas.P_atm)
-    Ff = friction_force_kernel(y, v, Fp, np.asarray(fr.static), np.asarray(fr.dynamic_pos),
+    v_fr = 0.0 if stick_velocity is not None and abs(v) < stick_velocity else v
+    Ff = friction_force_kernel(y, v_fr, Fp, np.asarray(fr.static), np.asarray(fr.dynamic_pos),
                                np.asarray(fr.dynamic_neg))
     acc = acceleration(Fp, Ff, geo.M)
     if y <= geo.y_min and v <= 0.0 and acc < 0.0:      # the stop absorbs the force (D-C3)
@@ -64,8 +70,15 @@ def oracle_acceleration(pa: float, pb: float, y: float, v: float, p: SystemParam
     return acc
 
 
-def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circuit, p: SystemParams):
+def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circuit, p: SystemParams,
+                   substeps: int = 1, stick_velocity: float | None = None):
     """Predict one candidate (mode indices per move) from ``x0``; SPEC 5.2 step by step.
+
+    ``substeps`` > 1 integrates the pressures with that many explicit-Euler
+    sub-steps per Ts (flows recomputed, position and velocity interpolated
+    linearly within the step); ``stick_velocity`` selects the breakaway
+    friction rule (:func:`oracle_acceleration`). The defaults are the literal
+    reading.
 
     Returns ``(cost, traj)`` with ``traj`` of shape ``(d + Np + 1, X_SIZE)``
     (only the :data:`COMPARED` columns are filled; the rest are NaN).
@@ -79,7 +92,7 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
     Pa, Pb, Pt = x0[L.X_PA], x0[L.X_PB], x0[L.X_PT]
     y, ydot = x0[L.X_Y], x0[L.X_V]
     yddot_prev = x0[L.X_ACCP]                      # the stored previous acceleration
-    yddot = oracle_acceleration(Pa, Pb, y, ydot, p)
+    yddot = oracle_acceleration(Pa, Pb, y, ydot, p, stick_velocity)
     Sp = x0[L.X_SP]
     pc = [x0[L.X_PC + i] for i in range(4)]
     na_hist = [x0[L.X_NA + i] for i in range(len(pumpA.arx.a))]
@@ -104,40 +117,8 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
     for j in range(1, len(modes) + 1):
         m = modes[j - 1]                            # mode in force on [j-1, j]
         cv1, cv2, ev1, ev2 = (MODE_VALVES[m, i] != 0.0 for i in range(4))
-        # step 5: mass flows at j-1
-        if circuit == L.DPC:
-            runs_a, runs_b = MODE_PUMP_A[m] != 0.0, MODE_PUMP_B[m] != 0.0
-            mdot_pA = _pflow(na_hist[0], Pa, pumpA) if runs_a else 0.0
-            m4 = _flow(Pa, gas.P_atm, EV1, gas) if ev1 else 0.0
-            mdot_pB = _pflow(nb_hist[0], Pb, pumpB) if runs_b else 0.0
-            m2 = _flow(Pb, gas.P_atm, EV2, gas) if ev2 else 0.0
-            mdot_a = mdot_pA - m4
-            mdot_b = mdot_pB - m2
-            dPt = 0.0
-            u_a = pumpA.speed_setpoint_rpm * MODE_PUMP_A[m]
-            u_b = pumpB.speed_setpoint_rpm * MODE_PUMP_B[m]
-        else:
-            m3 = _flow(Pt, Pa, CV1, gas) if cv1 else 0.0
-            m1 = _flow(Pt, Pb, CV2, gas) if cv2 else 0.0
-            m4 = _flow(Pa, gas.P_atm, EV1, gas) if ev1 else 0.0
-            m2 = _flow(Pb, gas.P_atm, EV2, gas) if ev2 else 0.0
-            mdot_a = m3 - m4
-            mdot_b = m1 - m2
-            mdot_pA = _pflow(na_hist[0], Pt, pumpA) if Sp != 0.0 else 0.0
-            mdot_t = tank_mass_flow(Sp, mdot_pA, m1, m3)
-            dPt = tank_dpdt_prediction_nb(mdot_t, cv1, cv2, Sp != 0.0, Pa, Pb, y, ydot,
-                                          gas.n_tank, gas.R, gas.T, geo.A_a, geo.A_b, geo.L,
-                                          geo.V_a0, geo.V_b0, geo.V_t, geo.V_t0)
-            u_a = pumpA.speed_setpoint_rpm * Sp
-            u_b = 0.0
-        # step 7: pressure derivatives at j-1
-        dPa = dpa_dt(Pa, y, ydot, mdot_a, gas.K, gas.R, gas.T, geo.A_a, geo.V_a0)
-        dPb = dpb_dt(Pb, y, ydot, mdot_b, gas.K, gas.R, gas.T, geo.A_b, geo.L, geo.V_b0)
-        # step 1: pressures, explicit Euler
-        Pa = Pa + Ts * dPa
-        Pb = Pb + Ts * dPb
-        Pt = Pt + Ts * dPt
-        # steps 2, 3: position, velocity (trapezoid of the two last accelerations)
+        # steps 2, 3: position, velocity (trapezoid of the two last accelerations); they
+        # do not depend on this step's pressures
         y_new = y + Ts * ydot + 0.5 * Ts * Ts * yddot
         ydot_new = ydot + 0.5 * Ts * (yddot + yddot_prev)
         if y_new <= geo.y_min:
@@ -146,6 +127,45 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
         elif y_new >= geo.y_max:
             y_new = geo.y_max
             ydot_new = 0.0 if ydot_new > 0.0 else ydot_new
+        for s_ in range(substeps):
+            frac = s_ / substeps
+            ys = y if s_ == 0 else y + frac * (y_new - y)
+            vs = ydot if s_ == 0 else ydot + frac * (ydot_new - ydot)
+            h = Ts if substeps == 1 else Ts / substeps
+            # step 5: mass flows
+            if circuit == L.DPC:
+                runs_a, runs_b = MODE_PUMP_A[m] != 0.0, MODE_PUMP_B[m] != 0.0
+                mdot_pA = _pflow(na_hist[0], Pa, pumpA) if runs_a else 0.0
+                m4 = _flow(Pa, gas.P_atm, EV1, gas) if ev1 else 0.0
+                mdot_pB = _pflow(nb_hist[0], Pb, pumpB) if runs_b else 0.0
+                m2 = _flow(Pb, gas.P_atm, EV2, gas) if ev2 else 0.0
+                mdot_a = mdot_pA - m4
+                mdot_b = mdot_pB - m2
+                dPt = 0.0
+            else:
+                m3 = _flow(Pt, Pa, CV1, gas) if cv1 else 0.0
+                m1 = _flow(Pt, Pb, CV2, gas) if cv2 else 0.0
+                m4 = _flow(Pa, gas.P_atm, EV1, gas) if ev1 else 0.0
+                m2 = _flow(Pb, gas.P_atm, EV2, gas) if ev2 else 0.0
+                mdot_a = m3 - m4
+                mdot_b = m1 - m2
+                mdot_pA = _pflow(na_hist[0], Pt, pumpA) if Sp != 0.0 else 0.0
+                mdot_t = tank_mass_flow(Sp, mdot_pA, m1, m3)
+                dPt = tank_dpdt_prediction_nb(mdot_t, cv1, cv2, Sp != 0.0, Pa, Pb, ys, vs,
+                                              gas.n_tank, gas.R, gas.T, geo.A_a, geo.A_b, geo.L,
+                                              geo.V_a0, geo.V_b0, geo.V_t, geo.V_t0)
+            # step 7: pressure derivatives; step 1: explicit Euler
+            dPa = dpa_dt(Pa, ys, vs, mdot_a, gas.K, gas.R, gas.T, geo.A_a, geo.V_a0)
+            dPb = dpb_dt(Pb, ys, vs, mdot_b, gas.K, gas.R, gas.T, geo.A_b, geo.L, geo.V_b0)
+            Pa = Pa + h * dPa
+            Pb = Pb + h * dPb
+            Pt = Pt + h * dPt
+        if circuit == L.DPC:
+            u_a = pumpA.speed_setpoint_rpm * MODE_PUMP_A[m]
+            u_b = pumpB.speed_setpoint_rpm * MODE_PUMP_B[m]
+        else:
+            u_a = pumpA.speed_setpoint_rpm * Sp
+            u_b = 0.0
         y, ydot = y_new, ydot_new
         # step 4: ARX, n[j] = sum a_i n[j-i] + sum b_q u[j-delay-q]
         ua_hist = [u_a] + ua_hist[:-1]
@@ -173,7 +193,7 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
                 Sp = 0.0
         # step 8: force, friction, acceleration
         yddot_prev = yddot
-        yddot = oracle_acceleration(Pa, Pb, y, ydot, p)
+        yddot = oracle_acceleration(Pa, Pb, y, ydot, p, stick_velocity)
         if circuit != L.DPC and j <= d:
             Sp = committed_sp[j]            # the switch in force is known up to index d
         record(j, E_v, E_cv, E_p)
@@ -186,12 +206,14 @@ def oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circu
     return cost, traj
 
 
-def oracle_solve(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit, p: SystemParams):
+def oracle_solve(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit, p: SystemParams,
+                 substeps: int = 1, stick_velocity: float | None = None):
     """Enumerate all 5^Nm sequences in lexicographic order (M1 first) and keep the
     first of the cheapest: the SPEC 5.3 tie rule. Returns ``(seq, cost)``."""
     best, best_seq = math.inf, None
     for seq in itertools.product(range(5), repeat=nm):
-        c, _ = oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circuit, p)
+        c, _ = oracle_rollout(x0, committed, committed_sp, seq, ndelta, yd, wabs, wE, circuit, p,
+                              substeps, stick_velocity)
         if best_seq is None or c < best:
             best, best_seq = c, seq
     return np.asarray(best_seq, dtype=np.int64), best

@@ -19,8 +19,8 @@ import numpy as np
 from numba import njit
 
 from pneumpc.control.layout import (
-    DPC, M_AA, M_AB, M_ARXA, M_ARXB, M_ARXD, M_DECAY, M_FRN, M_FRP, M_FRS, M_K, M_L,
-    M_MASS, M_NTANK, M_PATM, M_PBND, M_PFLOW, M_PPOW, M_R, M_RHO0, M_SP_OFF, M_SP_ON,
+    DPC, M_AA, M_AB, M_ARXA, M_ARXB, M_ARXD, M_DECAY, M_FRN, M_FRP, M_FRS, M_FRULE, M_K, M_L,
+    M_MASS, M_NSUB, M_NTANK, M_PATM, M_VSTICK, M_PBND, M_PFLOW, M_PPOW, M_R, M_RHO0, M_SP_OFF, M_SP_ON,
     M_T, M_T0, M_T1, M_TS, M_VA0, M_VALVE, M_VB0, M_VT, M_VT0, M_YMAX, M_YMIN, NA_MAX,
     NB_MAX, T_CV1, T_CV2, T_EV1, T_EV2, T_PUMPA, T_PUMPB, UH_MAX, X_ACC, X_ACCP, X_ECV,
     X_EP, X_EV, X_NA, X_NB, X_PA, X_PB, X_PC, X_PT, X_SIZE, X_SP, X_UA, X_UB, X_V, X_Y,
@@ -72,10 +72,16 @@ def pump_power_nb(n, p_out, pump, mp):  # pragma: no cover - compiled
 
 @njit(inline="always")
 def acceleration_at_nb(pa, pb, y, v, mp):  # pragma: no cover - compiled
-    """Acceleration [m/s^2] at a state: force, friction (literal v == 0 rule), Newton,
-    and the hard stops absorbing force into them (SPEC 2.2, 2.7, step 8 of 5.2)."""
+    """Acceleration [m/s^2] at a state: force, friction, Newton, and the hard stops
+    absorbing force into them (SPEC 2.2, 2.7, step 8 of 5.2).
+
+    Friction rule (``mp[M_FRULE]``): 0, literal, the static branch only at
+    ``v == 0``; 1, breakaway, also at ``|v| < mp[M_VSTICK]`` (the plant's rule)."""
     fp = pneumatic_force_nb(pa, pb, mp[M_AA], mp[M_AB], mp[M_PATM])
-    ff = friction_force_kernel(y, v, fp, mp[M_FRS:M_FRS + 3], mp[M_FRP:M_FRP + 6],
+    vf = v
+    if mp[M_FRULE] != 0.0 and abs(v) < mp[M_VSTICK]:
+        vf = 0.0
+    ff = friction_force_kernel(y, vf, fp, mp[M_FRS:M_FRS + 3], mp[M_FRP:M_FRP + 6],
                                mp[M_FRN:M_FRN + 6])
     acc = acceleration_nb(fp, ff, mp[M_MASS])
     if y <= mp[M_YMIN] and v <= 0.0 and acc < 0.0:
@@ -92,29 +98,20 @@ def acceleration_at(pa, pb, y, v, mp):  # pragma: no cover - compiled
 
 
 @njit(inline="always")
-def _advance(x, out, m, circuit, mp, tab):  # pragma: no cover - compiled
-    """Advance the predicted state from index j-1 (``x``) to j (``out``), SPEC 5.2.
-
-    ``m`` is the mode index (0..4 = M1..M5) in force on ``[j-1, j]``;
-    ``circuit`` is ``DPC`` (0) or ``VC`` (1); ``tab`` is ``MODE_TABLE``.
-    """
-    Ts = mp[M_TS]
+def _pressure_step(pa, pb, pt, y, v, sp, na, nb, m, circuit, mp, tab, h,
+                   out):  # pragma: no cover - compiled
+    """One explicit-Euler step of length ``h`` of the pressures (steps 5, 7, 1 of
+    SPEC 5.2): mass flows and ``dP/dt`` at (pa, pb, pt, y, v), written to ``out``."""
     K, R, T, patm = mp[M_K], mp[M_R], mp[M_T], mp[M_PATM]
-    pa, pb, pt, y, v = x[X_PA], x[X_PB], x[X_PT], x[X_Y], x[X_V]
-    a1, a2 = x[X_ACC], x[X_ACCP]
-    sp = x[X_SP]
-    na, nb = x[X_NA], x[X_NB]
-    # 5. mass flows at j-1 (pump terms only when the mode runs that pump, D-C1)
     dpt = 0.0
     if circuit == DPC:
+        # pump terms only when the mode runs that pump (D-C1)
         mpa = pump_flow_nb(na, pa, 0, mp) if tab[m, T_PUMPA] != 0.0 else 0.0
         m4 = valve_flow_nb(pa, patm, 2, mp) if tab[m, T_EV1] != 0.0 else 0.0
         mpb = pump_flow_nb(nb, pb, 1, mp) if tab[m, T_PUMPB] != 0.0 else 0.0
         m2 = valve_flow_nb(pb, patm, 3, mp) if tab[m, T_EV2] != 0.0 else 0.0
         mdot_a = mpa - m4                      # SPEC 2.4 (DPC): mdot_pA(n_a, Pa) - m4(Pa)
         mdot_b = mpb - m2                      # mdot_pB(n_b, Pb) - m2(Pb)
-        ua_new = mp[M_PBND + 6] * tab[m, T_PUMPA]
-        ub_new = mp[M_PBND + 7 + 6] * tab[m, T_PUMPB]
     else:
         cv1 = tab[m, T_CV1] != 0.0
         cv2 = tab[m, T_CV2] != 0.0
@@ -129,16 +126,26 @@ def _advance(x, out, m, circuit, mp, tab):  # pragma: no cover - compiled
         dpt = tank_dpdt_prediction_nb(mdot_t, cv1, cv2, sp != 0.0, pa, pb, y, v,
                                       mp[M_NTANK], R, T, mp[M_AA], mp[M_AB], mp[M_L],
                                       mp[M_VA0], mp[M_VB0], mp[M_VT], mp[M_VT0])
-        ua_new = mp[M_PBND + 6] * sp
-        ub_new = 0.0
-    # 7. pressure derivatives at j-1 (SPEC 2.2)
-    dpa = dpa_dt_nb(pa, y, v, mdot_a, K, R, T, mp[M_AA], mp[M_VA0])
-    dpb = dpb_dt_nb(pb, y, v, mdot_b, K, R, T, mp[M_AB], mp[M_L], mp[M_VB0])
-    # 1. pressures, explicit Euler
-    out[X_PA] = pa + Ts * dpa
-    out[X_PB] = pb + Ts * dpb
-    out[X_PT] = pt + Ts * dpt
-    # 2., 3. position and velocity with the stored previous acceleration
+    # 7. pressure derivatives (SPEC 2.2); 1. explicit Euler
+    out[X_PA] = pa + h * dpa_dt_nb(pa, y, v, mdot_a, K, R, T, mp[M_AA], mp[M_VA0])
+    out[X_PB] = pb + h * dpb_dt_nb(pb, y, v, mdot_b, K, R, T, mp[M_AB], mp[M_L], mp[M_VB0])
+    out[X_PT] = pt + h * dpt
+
+
+@njit(inline="always")
+def _advance(x, out, m, circuit, mp, tab):  # pragma: no cover - compiled
+    """Advance the predicted state from index j-1 (``x``) to j (``out``), SPEC 5.2.
+
+    ``m`` is the mode index (0..4 = M1..M5) in force on ``[j-1, j]``;
+    ``circuit`` is ``DPC`` (0) or ``VC`` (1); ``tab`` is ``MODE_TABLE``.
+    """
+    Ts = mp[M_TS]
+    pa, pb, pt, y, v = x[X_PA], x[X_PB], x[X_PT], x[X_Y], x[X_V]
+    a1, a2 = x[X_ACC], x[X_ACCP]
+    sp = x[X_SP]
+    na, nb = x[X_NA], x[X_NB]
+    # 2., 3. position and velocity with the stored previous acceleration (they do not
+    # depend on this step's pressures)
     yn = y + Ts * v + 0.5 * Ts * Ts * a1
     vn = v + 0.5 * Ts * (a1 + a2)
     if yn <= mp[M_YMIN]:                       # hard stops (SPEC 2.2, D-C3)
@@ -149,6 +156,20 @@ def _advance(x, out, m, circuit, mp, tab):  # pragma: no cover - compiled
         yn = mp[M_YMAX]
         if vn > 0.0:
             vn = 0.0
+    # 5., 7., 1. flows, pressure derivatives and explicit Euler: one step at Ts (literal),
+    # or M_NSUB sub-steps with the flows recomputed and y, v interpolated linearly
+    nsub = int(mp[M_NSUB])
+    if nsub <= 1:
+        _pressure_step(pa, pb, pt, y, v, sp, na, nb, m, circuit, mp, tab, Ts, out)
+    else:
+        h = Ts / nsub
+        for s in range(nsub):
+            f = s / nsub
+            _pressure_step(pa, pb, pt, y + f * (yn - y), v + f * (vn - v), sp, na, nb, m,
+                           circuit, mp, tab, h, out)
+            pa, pb, pt = out[X_PA], out[X_PB], out[X_PT]
+    ua_new = mp[M_PBND + 6] * (tab[m, T_PUMPA] if circuit == DPC else sp)
+    ub_new = mp[M_PBND + 7 + 6] * tab[m, T_PUMPB] if circuit == DPC else 0.0
     out[X_Y] = yn
     out[X_V] = vn
     # 4. motor speeds: ARX fed with the input history, then the candidate's inputs

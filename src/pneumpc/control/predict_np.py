@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from pneumpc.control.layout import (
-    DPC, M_AA, M_AB, M_ARXA, M_ARXB, M_ARXD, M_DECAY, M_K, M_L, M_NTANK, M_PATM, M_PBND,
+    DPC, M_AA, M_AB, M_ARXA, M_ARXB, M_ARXD, M_DECAY, M_K, M_L, M_NSUB, M_NTANK, M_PATM, M_PBND,
     M_R, M_SP_OFF, M_SP_ON, M_T, M_TS, M_VA0, M_VALVE, M_VB0, M_VT, M_VT0, M_YMAX, M_YMIN,
     MODE_TABLE,
     NA_MAX, NB_MAX, T_CV1, T_CV2, T_EV1, T_EV2, T_PUMPA, T_PUMPB, UH_MAX, X_ACC, X_ACCP,
@@ -71,6 +71,43 @@ def _acc_arr(pa, pb, y, v, mp, out):  # pragma: no cover - compiled
         out[i] = acceleration_at_nb(pa[i], pb[i], y[i], v[i], mp)
 
 
+def _pressure_step_np(pa, pb, pt, y, v, sp, na, nb, tab, circuit, mp, atm, h):
+    """One explicit-Euler step of length ``h`` of the pressures (SPEC 5.2 steps 5, 7, 1)."""
+    S = pa.shape[0]
+    K, R, T = mp[M_K], mp[M_R], mp[M_T]
+    pa = np.ascontiguousarray(pa)
+    pb = np.ascontiguousarray(pb)
+    pt = np.ascontiguousarray(pt)
+    y = np.ascontiguousarray(y)
+    v = np.ascontiguousarray(v)
+    m4, m2 = np.empty(S), np.empty(S)
+    _valve_arr(pa, atm, 2, np.ascontiguousarray(tab[:, T_EV1]), mp, m4)
+    _valve_arr(pb, atm, 3, np.ascontiguousarray(tab[:, T_EV2]), mp, m2)
+    if circuit == DPC:
+        mpa, mpb = np.empty(S), np.empty(S)
+        _pump_flow_arr(na, pa, 0, np.ascontiguousarray(tab[:, T_PUMPA]), mp, mpa)
+        _pump_flow_arr(nb, pb, 1, np.ascontiguousarray(tab[:, T_PUMPB]), mp, mpb)
+        mdot_a = mpa - m4
+        mdot_b = mpb - m2
+        dpt = np.zeros(S)
+    else:
+        cv1 = np.ascontiguousarray(tab[:, T_CV1])
+        cv2 = np.ascontiguousarray(tab[:, T_CV2])
+        m3, m1 = np.empty(S), np.empty(S)
+        _valve_arr(pt, pa, 0, cv1, mp, m3)
+        _valve_arr(pt, pb, 1, cv2, mp, m1)
+        mdot_a = m3 - m4
+        mdot_b = m1 - m2
+        mpump = np.empty(S)
+        _pump_flow_arr(na, pt, 0, sp, mp, mpump)
+        mdot_t = np.ascontiguousarray(tank_mass_flow(sp, mpump, m1, m3))     # SPEC 2.3
+        dpt = np.empty(S)
+        _tank_arr(mdot_t, cv1, cv2, sp, pa, pb, y, v, mp, dpt)
+    dpa = dpa_dt(pa, y, v, mdot_a, K, R, T, mp[M_AA], mp[M_VA0])
+    dpb = dpb_dt(pb, y, v, mdot_b, K, R, T, mp[M_AB], mp[M_L], mp[M_VB0])
+    return pa + h * dpa, pb + h * dpb, pt + h * dpt
+
+
 def advance_np(X: np.ndarray, m: np.ndarray, circuit: int, mp: np.ndarray) -> np.ndarray:
     """Advance every row of ``X`` one step with mode indices ``m`` (SPEC 5.2).
 
@@ -106,47 +143,34 @@ def advance_np(X: np.ndarray, m: np.ndarray, circuit: int, mp: np.ndarray) -> np
     nb = np.ascontiguousarray(X[:, X_NB])
     atm = np.full(S, patm)
     out = np.empty_like(X)
-    m4, m2 = np.empty(S), np.empty(S)
-    _valve_arr(pa, atm, 2, np.ascontiguousarray(tab[:, T_EV1]), mp, m4)
-    _valve_arr(pb, atm, 3, np.ascontiguousarray(tab[:, T_EV2]), mp, m2)
-    # 5. mass flows at j-1
-    if circuit == DPC:
-        mpa, mpb = np.empty(S), np.empty(S)
-        _pump_flow_arr(na, pa, 0, np.ascontiguousarray(tab[:, T_PUMPA]), mp, mpa)
-        _pump_flow_arr(nb, pb, 1, np.ascontiguousarray(tab[:, T_PUMPB]), mp, mpb)
-        mdot_a = mpa - m4
-        mdot_b = mpb - m2
-        dpt = np.zeros(S)
-        ua_new = mp[M_PBND + 6] * tab[:, T_PUMPA]
-        ub_new = mp[M_PBND + 7 + 6] * tab[:, T_PUMPB]
-    else:
-        cv1 = np.ascontiguousarray(tab[:, T_CV1])
-        cv2 = np.ascontiguousarray(tab[:, T_CV2])
-        m3, m1 = np.empty(S), np.empty(S)
-        _valve_arr(pt, pa, 0, cv1, mp, m3)
-        _valve_arr(pt, pb, 1, cv2, mp, m1)
-        mdot_a = m3 - m4
-        mdot_b = m1 - m2
-        mpump = np.empty(S)
-        _pump_flow_arr(na, pt, 0, sp, mp, mpump)
-        mdot_t = np.ascontiguousarray(tank_mass_flow(sp, mpump, m1, m3))     # SPEC 2.3
-        dpt = np.empty(S)
-        _tank_arr(mdot_t, cv1, cv2, sp, pa, pb, y, v, mp, dpt)
-        ua_new = mp[M_PBND + 6] * sp
-        ub_new = np.zeros(S)
-    # 7. pressure derivatives (SPEC 2.2), 1. explicit Euler
-    dpa = dpa_dt(pa, y, v, mdot_a, K, R, T, mp[M_AA], mp[M_VA0])
-    dpb = dpb_dt(pb, y, v, mdot_b, K, R, T, mp[M_AB], mp[M_L], mp[M_VB0])
-    out[:, X_PA] = pa + Ts * dpa
-    out[:, X_PB] = pb + Ts * dpb
-    out[:, X_PT] = pt + Ts * dpt
-    # 2., 3. position, velocity; hard stops (D-C3)
+    # 2., 3. position, velocity; hard stops (D-C3) -- independent of this step's pressures
     yn = y + Ts * v + 0.5 * Ts * Ts * a1
     vn = v + 0.5 * Ts * (a1 + a2)
     lo = yn <= mp[M_YMIN]
     hi = (~lo) & (yn >= mp[M_YMAX])
     yn = np.where(lo, mp[M_YMIN], np.where(hi, mp[M_YMAX], yn))
     vn = np.where(lo & (vn < 0.0), 0.0, np.where(hi & (vn > 0.0), 0.0, vn))
+    # 5., 7., 1. flows, pressure derivatives, explicit Euler (M_NSUB sub-steps, y and v
+    # interpolated linearly inside the step; 1 = the literal single step)
+    nsub = max(1, int(mp[M_NSUB]))
+    h = Ts / nsub
+    for s_ in range(nsub):
+        if s_ == 0:
+            ys, vs = y, v
+        else:
+            f = s_ / nsub
+            ys, vs = y + f * (yn - y), v + f * (vn - v)
+        pa, pb, pt = _pressure_step_np(pa, pb, pt, ys, vs, sp, na, nb, tab, circuit, mp, atm,
+                                       Ts if nsub == 1 else h)
+    out[:, X_PA] = pa
+    out[:, X_PB] = pb
+    out[:, X_PT] = pt
+    if circuit == DPC:
+        ua_new = mp[M_PBND + 6] * tab[:, T_PUMPA]
+        ub_new = mp[M_PBND + 7 + 6] * tab[:, T_PUMPB]
+    else:
+        ua_new = mp[M_PBND + 6] * sp
+        ub_new = np.zeros(S)
     out[:, X_Y] = yn
     out[:, X_V] = vn
     # 4. ARX motor speeds

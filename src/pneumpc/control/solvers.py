@@ -28,7 +28,7 @@ from typing import ClassVar, NamedTuple
 
 import numpy as np
 
-from pneumpc.control.layout import MODE_TABLE
+from pneumpc.control.layout import M_FRULE, M_NSUB, M_VSTICK, MODE_TABLE
 from pneumpc.control.oracle import oracle_solve
 from pneumpc.control.predict_nb import bnb_solve_nb
 from pneumpc.control.predict_np import rollout_np
@@ -153,8 +153,10 @@ class OracleSolver(Solver):
     max_nm = ORACLE_MAX_NM
 
     def solve(self, prob: HorizonProblem) -> SolverResult:
+        stick = float(self.mp[M_VSTICK]) if self.mp[M_FRULE] != 0.0 else None
         seq, cost = oracle_solve(prob.x0, prob.committed, prob.committed_sp, prob.nm, prob.ndelta, prob.yd,
-                                 prob.wabs, prob.wE, prob.circuit, self.params)
+                                 prob.wabs, prob.wE, prob.circuit, self.params,
+                                 int(self.mp[M_NSUB]), stick)
         return SolverResult(seq, float(cost), 5 ** prob.nm * prob.nm)
 
 
