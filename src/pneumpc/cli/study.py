@@ -91,3 +91,17 @@ def tune_cmd(tune_file: Path, out: Path, trials: int, workers: int | None,
                    "again to resume", err=True)
         sys.exit(130)
     _finish(res.summary, out, "tune")
+
+
+@study.command("fidelity")
+@click.argument("study_dir", type=click.Path(path_type=Path, file_okay=False, exists=True))
+def fidelity_cmd(study_dir: Path) -> None:
+    """Score a study of the published tests against the rig's facts (SPEC 11)."""
+    from pneumpc.studies.fidelity import score_study
+
+    table = score_study(study_dir)
+    best = table.iloc[0]
+    click.echo(f"{len(table)} configuration(s) scored; best: {best['acceptance_met']}/"
+               f"{best['acceptance_checked']} acceptance facts, {best['facts_met']}/"
+               f"{best['facts_checked']} facts met, {best['stalled_tests']} stalled test(s)")
+    click.echo(f"tables: {study_dir / 'fidelity.csv'}, {study_dir / 'fidelity.md'}", err=True)
