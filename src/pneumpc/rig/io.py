@@ -260,16 +260,23 @@ class ModbusIO:
         """
         from pneumpc.rig.twin import N_REGISTERS, decode_registers
 
-        try:
-            self._connect(1.0)
-            self.client.comm_params.timeout_connect = 1.0    # the handshake may take its time
-            regs = self._call("read_input_registers", 0, count=N_REGISTERS)
-            self.client.comm_params.timeout_connect = self.timeout_s
-        except RigIOError as exc:
-            self.close()
-            raise PneumpcInputError(
-                f"--io modbus://{self.host}:{self.port}: the rig is unreachable ({exc}); start "
-                f"it (`pneumpc rig serve --port {self.port}`) or check HOST:PORT") from None
+        deadline = time.monotonic() + 3.0     # before the loop: the handshake may take its time
+        regs: list[int] | None = None
+        err: Exception | None = None
+        while regs is None:
+            try:
+                self._connect(1.0)
+                self.client.comm_params.timeout_connect = 1.0
+                regs = self._call("read_input_registers", 0, count=N_REGISTERS)
+                self.client.comm_params.timeout_connect = self.timeout_s
+            except RigIOError as exc:
+                self.close()
+                err = exc
+                if time.monotonic() >= deadline or "cannot connect" in str(exc):
+                    raise PneumpcInputError(
+                        f"--io modbus://{self.host}:{self.port}: the rig is unreachable ({err}); "
+                        f"start it (`pneumpc rig serve --port {self.port}`) or check HOST:PORT"
+                    ) from None
         v = decode_registers(regs)
         circuit = "DPC" if int(v["circuit"]) == 0 else "VC"
         if circuit != self.circuit:

@@ -8,7 +8,7 @@ deadline ``t_0 + k Ts``: coarse sleep, then spin for the last stretch):
 2. read the sensors;
 3. :meth:`pneumpc.loop.ControlLoop.decide` -- the same step as
    ``pneumpc run`` (with the stuck-sensor detector on);
-4. hand the row to the recorder thread (Parquet parts, ``status.json``).
+4. hand the row to the recorder process (Parquet parts, ``status.json``).
 
 An I/O error gives the safe state for that sample (M1, every output off,
 shown to the controller) and a reconnection attempt at the next deadline; a
@@ -17,7 +17,8 @@ discarded, the missed samples are recorded as safe samples and the outputs
 go off. Both are counted and their reasons recorded (``fallback``). Garbage
 collection is frozen during the loop; real-time scheduling (SCHED_FIFO) is
 used only if the OS allows it. Ctrl-C (or SIGTERM) writes every output off
-at once and keeps the data. The time series, metrics (with ``loop``, SPEC
+at once and keeps the data (the recorder is a separate process, so the
+Parquet writing never holds the loop's interpreter lock). The time series, metrics (with ``loop``, SPEC
 13) and figure are those of ``pneumpc run``.
 """
 
@@ -120,32 +121,68 @@ def _restore_scheduling(rt: str) -> None:
             pass
 
 
-class _Writer(threading.Thread):
-    """The recorder on its own thread: the loop only puts rows in a queue."""
+def _record_main(run_dir: str, experiment: str, fingerprint: str, chunk_rows: int,
+                 status: dict, q: Any, parent: int, ready: Any) -> None:
+    """The recorder process: rows from the queue to Parquet parts and status.json."""
+    from pneumpc.experiments.records import RunRecorder
+
+    rec = RunRecorder(run_dir, experiment=experiment, fingerprint=fingerprint,
+                      chunk_rows=chunk_rows)
+    rec._status = dict(status)
+    ready.set()
+    while True:
+        try:
+            item = q.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:      # the loop's process is gone (kill -9): keep what came
+                rec.flush()
+                return
+            continue
+        if item is None:
+            rec.flush()
+            return
+        kind, payload = item
+        if kind == "row":
+            rec.on_sample(payload)
+        else:
+            rec.update(**payload)
+
+
+class _Writer:
+    """The recorder in its own process, so Parquet writing never holds the loop's GIL
+    (a writer *thread* stalled the loop 40-100 ms per part on a loaded machine)."""
 
     def __init__(self, rec: Any) -> None:
-        super().__init__(daemon=True, name="rig-recorder")
-        self.rec = rec
-        self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.error: BaseException | None = None
+        import multiprocessing as mp
 
-    def run(self) -> None:
-        while True:
-            item = self.q.get()
-            if item is None:
-                return
-            try:
-                kind, payload = item
-                if kind == "row":
-                    self.rec.on_sample(payload)
-                else:
-                    self.rec.update(**payload)
-            except BaseException as exc:  # noqa: BLE001 - reported after the run
-                self.error = exc
+        ctx = mp.get_context("spawn")
+        self.rec = rec
+        self.q = ctx.Queue()
+        self.ready = ctx.Event()
+        self.proc = ctx.Process(
+            target=_record_main, daemon=True, name="rig-recorder",
+            args=(str(rec.dir), rec.experiment, rec.fingerprint, rec.chunk_rows,
+                  dict(rec._status), self.q, os.getpid(), self.ready))
+        self.error: BaseException | None = None
+        self.rows = 0
+
+    def start(self) -> None:
+        self.proc.start()
+        self.ready.wait(timeout=30)        # imported and listening before the loop starts
+
+    def put(self, item: Any) -> None:
+        if item[0] == "row":
+            self.rows += 1
+        self.q.put(item)
 
     def stop(self) -> None:
         self.q.put(None)
-        self.join(timeout=30)
+        self.q.close()
+        self.q.join_thread()
+        self.proc.join(timeout=60)
+        if self.proc.exitcode != 0:
+            self.error = RuntimeError(f"recorder process exit code {self.proc.exitcode}")
+        self.rec._n = self.rows           # what the parts on disk hold
 
 
 def _sleep_until(deadline: float) -> float:
@@ -267,7 +304,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         }
         for c in cols:
             cols[c].append(row[c])
-        writer.q.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
+        writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
 
     gc.collect()
     gc.freeze()
@@ -326,7 +363,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
             if cmd.phase == "track" and cmd.k == 0 and is_vc:
                 init_time = loop.precharge_time_s
                 init_energy = sum(reading.energy.values()) - (e_pre0 or 0.0)
-                writer.q.put(("status", {"init_time_s": init_time, "init_energy_J": init_energy}))
+                writer.put(("status", {"init_time_s": init_time, "init_energy_J": init_energy}))
             late = realtime and t_done > deadline + Ts
             if late:
                 # the decision missed its deadline: safe outputs, missed samples recorded as safe
