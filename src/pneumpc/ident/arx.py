@@ -36,7 +36,8 @@ Estimators (SPEC 15, ``estimator=``):
     Structures are scored by the validation *simulation* fit.
 ``"oe"`` (default)
     Output error: the IV estimate refined by
-    :func:`scipy.optimize.least_squares` on the simulation error
+    :func:`scipy.optimize.least_squares` (Levenberg-Marquardt, analytic
+    sensitivities) on the simulation error
     ``n - B/A u`` (the prediction-error method for the output-error model,
     maximum likelihood under white output noise; still consistent for the
     dynamics under equation noise, with a larger variance). Structures are
@@ -147,12 +148,19 @@ def _iv(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int, theta: np.nd
 
 
 def _oe(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int, theta0: np.ndarray) -> np.ndarray:
-    """Minimise the simulation error ``y - B/A u`` (least_squares, trust-region reflective)."""
+    """Minimise the simulation error ``y - B/A u`` (:func:`scipy.optimize.least_squares`, LM).
+
+    The Jacobian is the filtered sensitivity of the simulation:
+    ``d n^/d a_i = q^-i n^ / A`` and ``d n^/d b_j = q^-(d+j) u / A``
+    (the start samples, held at the measured ones, are left out of it).
+    """
     from scipy.optimize import least_squares
+    from scipy.signal import lfilter
 
     k0 = _lag0(na, nb, delay)
+    n = y.size
     scale = float(np.std(y)) or 1.0
-    big = np.full(y.size - k0, 1e3)  # residual of a diverging simulation: far worse than any fit
+    big = np.full(n - k0, 1e3)  # residual of a diverging simulation: far worse than any fit
 
     def resid(th: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -161,9 +169,22 @@ def _oe(y: np.ndarray, u: np.ndarray, na: int, nb: int, delay: int, theta0: np.n
             return big
         return r
 
+    def jac(th: np.ndarray) -> np.ndarray:
+        den = np.concatenate([[1.0], -th[:na]])
+        with np.errstate(over="ignore", invalid="ignore"):
+            fy = lfilter([1.0], den, _simulate(th, y, u, na, nb, delay))
+            fu = lfilter([1.0], den, u)
+        J = np.zeros((n - k0, na + nb))
+        for i in range(1, na + 1):
+            J[:, i - 1] = fy[k0 - i:n - i]
+        for j in range(nb):
+            J[:, na + j] = fu[k0 - delay - j:n - delay - j]
+        J /= scale
+        return J if np.all(np.isfinite(J)) else np.zeros_like(J)
+
     start = _stabilised(theta0, na)
-    sol = least_squares(resid, start, method="trf", x_scale="jac", xtol=1e-12, ftol=1e-12,
-                        gtol=1e-10, max_nfev=200 * (na + nb))
+    sol = least_squares(resid, start, jac=jac, method="lm", x_scale="jac", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12, max_nfev=100 * (na + nb))
     return sol.x if np.all(np.isfinite(sol.x)) else start
 
 
