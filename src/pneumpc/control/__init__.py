@@ -7,6 +7,9 @@
 * :data:`SOLVERS` -- ``"bnb"`` (compiled branch and bound, default),
   ``"exhaustive"`` (NumPy reference), ``"oracle"`` (scalar, tests only).
 * :class:`TankSupervisor` -- VC pre-charge and the 150/200 kPa hysteresis.
+* Baselines (SPEC 14, docs/baselines.md), same protocol, either circuit:
+  :class:`SlidingModeController` (:class:`SMCConfig`) and
+  :class:`PIDPWMController` (:class:`PIDConfig`).
 
 See docs/controllers.md.
 """
@@ -15,10 +18,13 @@ from pneumpc.control.config import PTESTS, VTESTS, DVMPCConfig, preset
 from pneumpc.control.dvmpc import DVMPC3P, DVMPC3V, DVMPCController, SolveInfo
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver, SolverResult
 from pneumpc.control.supervisor import PrechargeResult, TankSupervisor
+from pneumpc.control.pid import PIDConfig, PIDPWMController
+from pneumpc.control.smc import SMCConfig, SlidingModeController
 
 __all__ = [
     "DVMPCConfig", "preset", "PTESTS", "VTESTS",
     "DVMPC3P", "DVMPC3V", "DVMPCController", "SolveInfo",
     "SOLVERS", "HorizonProblem", "Solver", "SolverResult",
     "TankSupervisor", "PrechargeResult",
+    "SMCConfig", "SlidingModeController", "PIDConfig", "PIDPWMController",
 ]
