@@ -30,5 +30,25 @@ quick: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/pneumpc bench --json
 
+# SPEC 12 / issue 10: the built-in studies (docs/studies.md); each writes $(STUDY_OUT)/NAME/
+# and resumes if run again; `make studies` runs them all, then draws the figures
+STUDY_OUT ?= results-studies
+FRONT_TRIALS ?= 60
+STUDY_RUNS := study-payload study-mismatch-friction study-mismatch-rod-leak \
+              study-mismatch-valve study-mismatch-pump study-duty-cycle study-duty-cycle-noleak
+STUDY_FRONTS := study-front-dpc-nm3 study-front-dpc-nm5 study-front-vc-nm3
+.PHONY: studies study-mismatch study-fronts study-figures $(STUDY_RUNS) $(STUDY_FRONTS)
+studies: $(STUDY_RUNS) $(STUDY_FRONTS)
+	$(MAKE) study-figures
+study-mismatch: study-mismatch-friction study-mismatch-rod-leak study-mismatch-valve study-mismatch-pump
+study-fronts: $(STUDY_FRONTS)
+$(STUDY_RUNS): $(STAMP)
+	$(BIN)/pneumpc study run studies/$(@:study-%=%).toml --out $(STUDY_OUT)/$(@:study-%=%) --quiet
+$(STUDY_FRONTS): $(STAMP)
+	$(BIN)/pneumpc study tune studies/$(@:study-%=%).toml --out $(STUDY_OUT)/$(@:study-%=%) \
+		--trials $(FRONT_TRIALS) --quiet
+study-figures: $(STAMP)
+	$(BIN)/python studies/figures.py --results $(STUDY_OUT) --out docs/figures/studies
+
 clean-venv:
 	rm -rf $(VENV)
