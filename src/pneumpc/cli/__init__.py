@@ -18,7 +18,8 @@ from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 
 #: command name -> (module, attribute, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "identify": ("pneumpc.cli.identify", "identify", "Fit the SPEC 8 models (valve, pump, arx, friction) to rig data."),
+    "identify": ("pneumpc.cli.identify", "identify",
+                 "Fit the SPEC 8 models (valve, pump, arx, friction); calibrate the twin to a log (SPEC 15)."),
     "params": ("pneumpc.cli.params", "params", "Show or export the model parameters in force."),
     "bench": ("pneumpc.cli.bench", "bench", "DVMPC solve-time benchmark (SPEC 5.4), JSON with --json."),
     "run": ("pneumpc.cli.run", "run", "Run one experiment (PTest1..6, VTest1..6, DPC-long, VC-long, ...)."),

@@ -9,6 +9,11 @@ sample, uniform sampling) and writes to ``--out DIR``:
   keep their defaults);
 * ``fit.png``      -- the fit against the data.
 
+``pneumpc identify twin LOG --circuit C --fit KEYS --out DIR`` calibrates
+twin configuration keys to a closed-loop log (SPEC 15,
+:mod:`pneumpc.ident.twin`); it also writes ``config.toml`` (every fitted
+key, for ``pneumpc run NAME --config``).
+
 ``pneumpc identify simulate KIND --out FILE`` writes a simulated data set
 of the SPEC 6.4 experiment (with the published parameters) in the format
 the matching procedure reads.
