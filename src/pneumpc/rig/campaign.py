@@ -26,8 +26,8 @@ from pneumpc.rig.faults import Fault, parse_fault
 
 __all__ = ["run_campaign", "campaign_faults", "REFERENCE"]
 
-#: the experiment each circuit's campaign runs
-REFERENCE = {"DPC": "PTest5", "VC": "VTest6"}
+#: the experiment each circuit's campaign runs (PTest5 at Nm = 3 stalls in the rig variant, SSE "#")
+REFERENCE = {"DPC": "PTest5-Nm5", "VC": "VTest6"}
 
 
 def campaign_faults(circuit: str, t0: float, dur: float) -> list[Fault]:
