@@ -33,7 +33,7 @@ bench: $(STAMP)
 # SPEC 12 / issue 10: the built-in studies (docs/studies.md); each writes $(STUDY_OUT)/NAME/
 # and resumes if run again; `make studies` runs them all, then draws the figures
 STUDY_OUT ?= results-studies
-FRONT_TRIALS ?= 60
+FRONT_TRIALS ?= 80
 STUDY_RUNS := study-payload study-mismatch-friction study-mismatch-rod-leak \
               study-mismatch-valve study-mismatch-pump study-duty-cycle study-duty-cycle-noleak
 STUDY_FRONTS := study-front-dpc-nm3 study-front-dpc-nm5 study-front-vc-nm3
