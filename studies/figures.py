@@ -245,8 +245,14 @@ def duty_cycle(res: Path, out: Path) -> None:
     # each taken as a 150 -> 200 kPa refill (the SPEC 1 hysteresis)
     reps = [r["energy_J"] for _, row in df[df["experiment"].str.startswith("VC")].iterrows()
             for r in _metrics(d, row).get("replenishments") or []]
-    c_refill = float(np.mean(reps)) / 50.0 if reps else math.nan
-    print(f"replenishment cost: {c_refill:.2f} J/kPa (mean of {len(reps)} replenishments / 50 kPa)\n")
+    if reps:
+        c_refill = float(np.mean(reps)) / 50.0
+        how = f"mean of {len(reps)} replenishments / 50 kPa"
+    else:  # no refill in the study: the pre-charge's cost per kPa (atmosphere -> 200 kPa)
+        m0 = _metrics(d, df[df["experiment"].str.startswith("VC")].iloc[0])
+        c_refill = float(m0["init_energy_J"]) / (200.0 - 101.325)
+        how = "no replenishment in the study: pre-charge energy / 98.7 kPa (a lower bound)"
+    print(f"replenishment cost: {c_refill:.2f} J/kPa ({how})\n")
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 3.6), squeeze=False)
     print("\n### duty cycle: saving 1 - E_DPC/E_VC after N cycles (VC pre-charge included)\n")
     for j, (label, dpc, vc) in enumerate(pairs):
@@ -264,7 +270,7 @@ def duty_cycle(res: Path, out: Path) -> None:
                        extent=(0.5, n + 0.5, -0.5, len(idles) - 0.5))
         for a, idle in enumerate(idles):
             for c in range(n):
-                ax.text(c + 1, a, f"{z[a, c]:.0f}", ha="center", va="center", fontsize=6,
+                ax.text(c + 1, a, f"{z[a, c]:.1f}", ha="center", va="center", fontsize=6,
                         color="w" if z[a, c] < np.nanmean(z) else "k")
         ax.set_yticks(range(len(idles)), [f"{i:g}" for i in idles])
         ax.set_xticks(range(1, n + 1))
