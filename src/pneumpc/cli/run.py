@@ -37,8 +37,14 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+_VARIANT = click.option(
+    "--variant", type=click.Choice(["rig", "literal"]), default=None,
+    help="Reading of the source (SPEC 10.2): 'rig' (default) behaves as the rig did; 'literal' is "
+         "the printed models as they stand (docs/fidelity.md). Applied before --config and --set.")
+
+
 def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
-             params_file: Path | None = None):
+             params_file: Path | None = None, variant: str | None = None):
     import dataclasses
 
     from pneumpc.experiments.config import apply_overrides, load_config_file, parse_set_options
@@ -46,6 +52,8 @@ def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
     from pneumpc.params import load_params
 
     cfg = get_experiment(name)
+    if variant is not None:
+        cfg = apply_overrides(cfg, {"variant": variant})
     if params_file is not None:  # model parameters, e.g. the params.toml of `pneumpc identify`
         cfg = dataclasses.replace(cfg, params=load_params(params_file, base=cfg.params))
     if config_file is not None:
@@ -97,8 +105,10 @@ def _summary(m: dict[str, Any]) -> list[str]:
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--print-config", is_flag=True, help="Print the resolved configuration as TOML and exit.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@_VARIANT
 def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | None,
-        params_file: Path | None, csv: bool, force: bool, print_config: bool, quiet: bool) -> None:
+        params_file: Path | None, csv: bool, force: bool, print_config: bool, quiet: bool,
+        variant: str | None) -> None:
     """Run experiment NAME (PTest1..6, VTest1..6, DPC-long, VC-long, PTest5-Nm5, ...; any case).
 
     Writes OUT/metrics.json, OUT/timeseries.parquet (time series written as the run goes, so an
@@ -108,7 +118,7 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     from pneumpc.errors import PneumpcInputError
     from pneumpc.experiments.config import config_to_toml
 
-    cfg = _resolve(name, config_file, sets, params_file)
+    cfg = _resolve(name, config_file, sets, params_file, variant)
     if print_config:
         click.echo(config_to_toml(cfg), nl=False)
         return
@@ -154,14 +164,22 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
               "configuration and pneumpc version are reused otherwise; a failed run is moved "
               "aside to NAME.failed-<time>; a run a live process is writing is never touched).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@_VARIANT
+@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Rig parameters as TOML (`pneumpc params --export`, or the params.toml of "
+                   "`pneumpc identify`) for every run; the report lists what differs from the defaults.")
 def reproduce(out: Path, quick: bool, jobs: int | None, only: tuple[str, ...], csv: bool, force: bool,
-              quiet: bool) -> None:
-    """Run all experiments in parallel and write the reproduction report."""
+              quiet: bool, variant: str | None, params_file: Path | None) -> None:
+    """Run all experiments in parallel and write the reproduction report.
+
+    The main tables use the default reading ('rig'); the published tests also run under the
+    literal reading (folders NAME@literal), reported beside it.
+    """
     from pneumpc.experiments.reproduce import reproduce as _reproduce
 
     with _sigterm_as_interrupt():
         s = _reproduce(out, quick=quick, jobs=jobs, force=force, names=list(only) or None, csv=csv,
-                       progress=not quiet)
+                       progress=not quiet, variant=variant, params_file=params_file)
     click.echo(f"ran {len(s.ran)} experiment(s)" + (f", reused {len(s.reused)}" if s.reused else "")
                + f" in {s.wall_time_s:.0f} s")
     click.echo(f"report: {s.report['md']} and {s.report['html']}")

@@ -303,7 +303,8 @@ def _truncated_metrics(run: dict, cycles: int) -> dict[str, Any] | None:
 
 
 def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pneumpc reproduction report",
-                 info: dict[str, Any] | None = None) -> dict[str, Path]:
+                 info: dict[str, Any] | None = None, variant: str = "rig",
+                 literal: Sequence[str] = ()) -> dict[str, Path]:
     """Write ``report.md``, ``report.html``, ``tables/*.csv`` and ``figures/*.png`` in ``out_dir``.
 
     Parameters
@@ -316,6 +317,11 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
         Document title.
     info : dict, optional
         Extra facts for the header (wall time, jobs, quick...).
+    variant : str
+        The reading of the source the main tables come from (SPEC 10.2).
+    literal : sequence of str
+        Run names of the literal reading beside it (``NAME@literal``), for the
+        "Literal reading" and "Fidelity to the rig" sections.
 
     Returns
     -------
@@ -342,6 +348,10 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
             missing.append(f"{n}: status {r['status']} ({r['reason'] or 'interrupted'}); "
                            "metrics below cover what was recorded")
         runs[n] = r
+    for n in literal:
+        r = load_run(out, n)
+        if r is not None and r["metrics"] is not None:
+            runs[n] = r
     tables: list[Table] = []
     doc = Doc()
     doc.h(1, title)
@@ -355,8 +365,12 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
     # ---------------- headline
     headline: list[str] = []
     pairs = _long_pairs(runs)
+    from pneumpc.experiments.fidelity_report import add_fidelity_sections, saving_line
+
     for pr in pairs:
         headline.append(pr["headline"])
+        if pr["saving_rows"]:
+            headline.append(saving_line(pr))
     for n in ("PTest5", "VTest6"):
         if n in runs:
             m = runs[n]["metrics"]
@@ -373,11 +387,15 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
     if missing:
         doc.p("Runs missing or incomplete:")
         doc.ul(missing)
+    doc.p(f"Reading of the source: **{variant}** (SPEC 10.2; `--variant literal` gives the printed "
+          "reading, docs/fidelity.md).")
+    add_fidelity_sections(doc, out, runs, tables, variant)
 
     # ---------------- per-circuit tables
     for circuit, label in (("DPC", "DPC with DVMPC3P"), ("VC", "VC with DVMPC3V")):
         short = [n for n in names if n in runs and runs[n]["metrics"]["circuit"] == circuit
-                 and not runs[n]["metrics"].get("long")]
+                 and not runs[n]["metrics"].get("long")
+                 and runs[n]["metrics"].get("config", {}).get("controller", {}).get("kind", "dvmpc") == "dvmpc"]
         if not short:
             continue
         doc.h(2, f"Parameter studies: {label}")
@@ -458,6 +476,11 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
                                               "solve max [ms]", "stalled"]))
         tables.append(t)
         doc.table(t)
+
+    # ---------------- controller comparison (SPEC 14; experiments/comparison.py)
+    from pneumpc.experiments.comparison import add_comparison_section
+
+    add_comparison_section(doc, out, tables, figs_dir)
 
     # ---------------- solve time
     rows = []

@@ -67,21 +67,63 @@ class ReproduceSummary:
     report: dict[str, Path]
 
 
-def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None) -> list[ExperimentConfig]:
-    """The configurations ``reproduce`` runs (``--quick``: the reduced set, long tests shortened)."""
+def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
+                      variant: str | None = None,
+                      params_file: str | Path | None = None) -> list[ExperimentConfig]:
+    """The configurations ``reproduce`` runs (``--quick``: the reduced set, long tests shortened;
+    the full set adds the payload-robustness runs of the controller comparison, SPEC 14).
+
+    ``variant`` (default: the registry's, ``"rig"``) is applied to every run;
+    the rig parameters in ``params_file`` (``--params FILE``, TOML) replace
+    those of every run (keys the file leaves out keep the run's value). Unless the variant is
+    ``"literal"``, the published tests among the chosen ones also run under
+    the literal reading, named ``NAME@literal`` (the report's "Literal
+    reading" section).
+    """
+    import dataclasses
+
+    from pneumpc.experiments.fidelity import PUBLISHED
+    from pneumpc.experiments.fidelity_report import literal_name
+
     chosen = list(names) if names else list(QUICK_SET if quick else FULL_SET)
-    out = []
-    for n in chosen:
+
+    def with_params(cfg: ExperimentConfig) -> ExperimentConfig:
+        if params_file is None:
+            return cfg
+        from pneumpc.params import load_params
+
+        return dataclasses.replace(cfg, params=load_params(params_file, base=cfg.params))
+
+    def make(n: str, var: str | None) -> ExperimentConfig:
         cfg = get_experiment(n)
+        if var is not None:
+            cfg = apply_overrides(cfg, {"variant": var})
+        cfg = with_params(cfg)
         if quick and cfg.name in QUICK_OVERRIDES:
             cfg = apply_overrides(cfg, QUICK_OVERRIDES[cfg.name])
-        out.append(cfg)
+        return cfg
+
+    out = [make(n, variant) for n in chosen]
+    if out and out[0].variant != "literal":
+        for cfg in list(out):
+            if cfg.name in PUBLISHED:
+                out.append(dataclasses.replace(make(cfg.name, "literal"), name=literal_name(cfg.name)))
+    if not quick and not names:
+        # the report's payload-robustness runs (SPEC 14, experiments/comparison.py)
+        from pneumpc.experiments.comparison import payload_configs
+
+        pl = payload_configs()
+        if variant is not None:
+            pl = [dataclasses.replace(apply_overrides(c, {"variant": variant}), name=c.name) for c in pl]
+        pl = [with_params(c) for c in pl]
+        out += pl
     return out
 
 
 def _cost(cfg: ExperimentConfig) -> float:
     """Rough relative run time, to start the longest runs first."""
-    return cfg.n_steps * (1.0 + 0.2 * cfg.controller.Np) * (1.0 + 0.3 * max(0, cfg.controller.Nm - 3))
+    c = cfg.controller  # the SPEC 14 baselines have no horizon: cheapest
+    return cfg.n_steps * (1.0 + 0.2 * getattr(c, "Np", 0)) * (1.0 + 0.3 * max(0, getattr(c, "Nm", 3) - 3))
 
 
 _PROGRESS_Q: Any = None  # set in each worker process by _init_worker
@@ -127,6 +169,8 @@ def reproduce(
     csv: bool = False,
     progress: bool = True,
     simulate: Callable[..., Any] | None = None,
+    variant: str | None = None,
+    params_file: str | Path | None = None,
 ) -> ReproduceSummary:
     """Run the experiments and write ``DIR/report.md``, ``DIR/report.html``, tables and figures.
 
@@ -148,6 +192,12 @@ def reproduce(
         Show a progress bar (tqdm, on stderr).
     simulate : callable, optional
         Replacement closed loop (tests); must be picklable when ``jobs > 1``.
+    variant : {"rig", "literal"}, optional
+        Reading of the source for every run (default: the registry's, "rig").
+    params_file : path, optional
+        Rig parameters as TOML (``pneumpc params --export``, the params.toml of
+        ``pneumpc identify``): every run uses them; the report names the file
+        and lists the values that differ from the defaults.
     """
     from tqdm import tqdm
 
@@ -155,7 +205,11 @@ def reproduce(
 
     t0 = time.perf_counter()
     out = check_writable(out_dir)
-    configs = reproduce_configs(quick, names)
+    if variant is not None:
+        from pneumpc.experiments.variants import variant_values
+
+        variant_values(variant)  # an unknown variant is an error before anything runs
+    configs = reproduce_configs(quick, names, variant, params_file)
     jobs = max(1, int(jobs or os.cpu_count() or 1))
 
     # every folder checked before anything runs
@@ -259,7 +313,18 @@ def reproduce(
         if interrupted:
             info["interrupted"] = "yes: the report shows what had finished"
         try:
-            report = build_report(out, [c.name for c in configs], info=info)
+            from pneumpc.experiments.comparison import is_payload
+
+            # payload runs are read by the comparison section, not listed as experiments
+            from pneumpc.experiments.fidelity_report import LITERAL_SUFFIX
+
+            if params_file is not None:
+                info["rig parameters"] = (f"{params_file} ({_param_changes(configs[0].params)})"
+                                          if configs else str(params_file))
+            lit = [c.name for c in configs if c.name.endswith(LITERAL_SUFFIX)]
+            main = [c.name for c in configs if not is_payload(c.name) and c.name not in lit]
+            report = build_report(out, main, info=info, literal=lit,
+                                  variant=configs[0].variant if configs else "rig")
         except Exception:
             if not interrupted:
                 raise
@@ -324,3 +389,13 @@ def _drain(q: Any, bar: Any) -> None:
         n += d
     if n:
         bar.update(n)
+
+
+def _param_changes(params: Any) -> str:
+    """The parameters that differ from the defaults, as ``key = value`` text."""
+    from pneumpc.params import DEFAULT_PARAMS, field_info
+
+    new = {r["key"]: r["value"] for r in field_info(params)}
+    old = {r["key"]: r["value"] for r in field_info(DEFAULT_PARAMS)}
+    diff = [f"{k} = {v}" for k, v in new.items() if old.get(k) != v]
+    return "changes from the defaults: " + ", ".join(diff) if diff else "identical to the defaults"

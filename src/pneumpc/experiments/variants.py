@@ -37,16 +37,19 @@ DEFAULT_VARIANT = "rig"
 #: the keys the rig reading changes, with their rig values (each one a D-V entry in
 #: docs/decisions.md with the source text it rests on; chosen by studies/fidelity.toml)
 RIG_CHANGES: Mapping[str, Any] = {
-    # D-V1: the pump setpoint reaches the motor driver through the DAQ's analog
-    # output and the ARX was identified from the logged setpoint (SPEC 11, 5.3): its
-    # 2-sample delay is counted from the command, not stacked on the valves' delay
-    "plant.pump_command_path": "direct",
-    # D-V2: the prediction's pump responds as the rig's did ("the initial pump mass
-    # flow was relatively large for small steps", SPEC 11; PTest5/6 left M1 at 0.22 s
-    # with M2): a first-order lag from the command, its time constant from the study
+    # D-V1: the prediction's pump responds as the rig's prediction evidently did ("the
+    # initial pump mass flow was relatively large for small steps"; PTest5/6 left M1 with
+    # M2, SPEC 11): a first-order lag one sample after the command is in force, its time
+    # constant chosen by studies/fidelity-tau.toml (the plant keeps the printed ARX)
     "controller.pump_model": "lag",
-    "controller.pump_tau_s": 0.05,
+    "controller.pump_tau_s": 0.007,
     "controller.pump_delay": 1,
+    # D-V2: the prediction sticks below 1 mm/s while the pneumatic force is below static
+    # friction, as the plant does (SPEC 2.7 [resolved] revisited by the fidelity study)
+    "controller.friction_rule": "breakaway",
+    # D-V3: pressure sensors are not noise-free: 100 Pa std, the order of the source's
+    # reported pressure-prediction errors (MEANAE 0.03-0.21 kPa, SPEC 2.6)
+    "plant.noise_p": 100.0,
 }
 
 
