@@ -50,5 +50,24 @@ $(STUDY_FRONTS): $(STAMP)
 study-figures: $(STAMP)
 	$(BIN)/python studies/figures.py --results $(STUDY_OUT) --out docs/figures/studies
 
+# SPEC 14: the baseline tuning studies (docs/baselines.md); each prints the chosen row
+TUNE_BASELINES := tune-dpc-smc tune-vc-smc tune-dpc-pid tune-vc-pid
+.PHONY: tune-baselines $(TUNE_BASELINES)
+tune-baselines: $(TUNE_BASELINES)
+$(TUNE_BASELINES): $(STAMP)
+	$(BIN)/pneumpc study run studies/$@.toml --out $(STUDY_OUT)/$@
+	$(BIN)/python -m pneumpc.experiments.comparison choose $(STUDY_OUT)/$@
+
+# issue 9: the fidelity study (docs/fidelity.md): five stages over the readings of the source,
+# each scored against the rig's facts (SPEC 11) into results-fidelity/STAGE/fidelity.{csv,md}
+FIDELITY_OUT ?= results-fidelity
+FIDELITY_STAGES := fidelity fidelity-params fidelity-forms fidelity-final fidelity-tau
+.PHONY: fidelity
+fidelity: $(STAMP)
+	for s in $(FIDELITY_STAGES); do \
+		$(BIN)/pneumpc study run studies/$$s.toml --out $(FIDELITY_OUT)/$$s --quiet && \
+		$(BIN)/pneumpc study fidelity $(FIDELITY_OUT)/$$s || exit 1; \
+	done
+
 clean-venv:
 	rm -rf $(VENV)
