@@ -53,6 +53,55 @@ def campaign_faults(circuit: str, t0: float, dur: float) -> list[Fault]:
     return [parse_fault(s, circuit) for s in specs]
 
 
+def _server_main(circuit: str, experiment: str, spec: str | None, watchdog_s: float,
+                 conn: Any) -> None:
+    """The virtual rig in its own process (as `pneumpc rig serve`); reports its port, then its
+    events when told to stop."""
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.server import RigServer
+
+    cfg = get_experiment(experiment)
+    faults = (parse_fault(spec, circuit),) if spec else ()
+    srv = RigServer(circuit, cfg.params, cfg.plant, port=0, watchdog_s=watchdog_s, faults=faults,
+                    seed=cfg.seed).start()
+    conn.send(srv.port)
+    conn.recv()
+    srv.stop()
+    conn.send([(e.kind, e.k, e.wall_s, e.detail) for e in srv.events])
+
+
+class _ServerProcess:
+    """A virtual rig in a separate process, so it never shares the loop's interpreter lock."""
+
+    def __init__(self, circuit: str, experiment: str, fault: Fault | None,
+                 watchdog_s: float) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_server_main, daemon=True,
+                                args=(circuit, experiment, fault.spec if fault else None,
+                                      watchdog_s, child))
+        self.proc.start()
+        if not self.conn.poll(120):
+            self.proc.kill()
+            raise RuntimeError("the virtual rig did not start within 120 s")
+        self.port = int(self.conn.recv())
+        self.events: list[Any] = []
+
+    def stop(self) -> None:
+        from pneumpc.rig.twin import TwinEvent
+
+        try:
+            self.conn.send("stop")
+            if self.conn.poll(30):
+                self.events = [TwinEvent(*e) for e in self.conn.recv()]
+        finally:
+            self.proc.join(timeout=10)
+            if self.proc.is_alive():
+                self.proc.kill()
+
+
 def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | None,
            t_track0: float, n_expected: int, Ts: float, error: str) -> dict[str, Any]:
     """One faults.json entry from a finished run."""
@@ -88,16 +137,20 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     e["max_abs_error_mm"] = float(np.nanmax(err[win])) if np.any(win & np.isfinite(err)) else None
     fb = d["fallback"]
     in_fault = (t >= a) & (t < b + 0.5)
-    reasons = sorted({s.split(":")[0] for s in fb[in_fault] if s})
+    # detection: the loop's own verdicts (bad or stuck measurement), or for link faults the
+    # link errors and the rig's watchdog -- an overrun is the machine's, not a detection
+    link = fault is not None and fault.kind.startswith("comms")
+    reasons = sorted({r.split(":")[0] for r in fb[in_fault] if r and r != "overrun"
+                      and (link or not r.startswith("I/O error"))})
     trips = [ev for ev in server.events if ev.kind == "watchdog"] if server is not None else []
     onset = [ev for ev in server.events if ev.kind == "fault-on"] if server is not None else []
-    e["detected"] = bool(reasons) or bool(trips)
-    e["detected_by"] = reasons + (["watchdog"] if trips else [])
+    e["detected"] = bool(reasons) or (link and bool(trips))
+    e["detected_by"] = reasons + (["watchdog"] if trips and link else [])
     safe_ms = None
     if fault is not None and fault.kind == "comms-loss" and trips and onset:
         safe_ms = (trips[0].wall_s - onset[0].wall_s) * 1e3
     elif fault is not None:
-        hit = np.nonzero(in_fault & (fb != ""))[0]
+        hit = np.nonzero(in_fault & np.isin(fb, [r for r in set(fb) if r and r != "overrun"]))[0]
         if hit.size:
             safe_ms = float(max(t[hit[0]] - a, 0.0) * 1e3)
     e["safe_state_ms"] = safe_ms
@@ -126,7 +179,6 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
     from pneumpc.experiments.runner import write_json
     from pneumpc.rig.io import ModbusIO
     from pneumpc.rig.runner import run_on_rig
-    from pneumpc.rig.server import RigServer
 
     out = check_writable(out_dir)
     cfg = get_experiment(REFERENCE[circuit])
@@ -139,8 +191,7 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
     t_begin = time.time()
     for fault in [None, *faults]:
         name = "baseline" if fault is None else fault.spec.replace(":", "_")
-        srv = RigServer(circuit, cfg.params, cfg.plant, port=0, watchdog_s=watchdog_s,
-                        faults=() if fault is None else (fault,), seed=cfg.seed).start()
+        srv = _ServerProcess(circuit, cfg.name, fault, watchdog_s)
         run, error = None, ""
         try:
             io = ModbusIO("127.0.0.1", srv.port, circuit, Ts)

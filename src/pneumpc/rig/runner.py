@@ -14,7 +14,8 @@ An I/O error gives the safe state for that sample (M1, every output off,
 shown to the controller) and a reconnection attempt at the next deadline; a
 decision that finished after the next deadline (an **overrun**) is
 discarded, the missed samples are recorded as safe samples and the outputs
-go off. Both are counted and their reasons recorded (``fallback``). Garbage
+go off. A sample without a reading repeats the last reading in the record
+(sample and hold) and says why in ``fallback``. Both are counted and their reasons recorded (``fallback``). Garbage
 collection is frozen during the loop; real-time scheduling (SCHED_FIFO) is
 used only if the OS allows it. Ctrl-C (or SIGTERM) writes every output off
 at once and keeps the data (the recorder is a separate process, so the
@@ -270,6 +271,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     last_ok = time.perf_counter()
     last_meas = None
     pending = None                  # outputs to write at the next deadline
+    held: list[Any] = [None]        # the last good reading
     status, reason = "complete", ""
     interrupted: BaseException | None = None
     rt = "none (back to back)"
@@ -277,6 +279,8 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     def record(cmd: Any, reading: Any, period: float, compute: float, io_s: float,
                overrun: bool) -> None:
         nonlocal e0
+        if reading is None:          # no reading this sample: hold the last one (marked in fallback)
+            reading = held[0]
         m = reading.meas if reading is not None else None
         e = reading.energy if reading is not None else {}
         if e0 is None:
@@ -355,6 +359,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                 i += 1
                 continue
             last_meas = reading.meas
+            held[0] = reading
             was_pre = loop.phase == "precharge"
             if was_pre and e_pre0 is None:
                 e_pre0 = sum(reading.energy.values())
