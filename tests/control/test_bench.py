@@ -37,7 +37,7 @@ def test_bonmin_reports_or_skips():
     if not available()[0]:
         assert "skipped" in bonmin_benchmark({})
         return
-    probs, _ = record_problems("DPC", 3, 3, n_steps=30)
+    probs, _, _ctrl = record_problems("DPC", 3, 3, n_steps=30)
     res = bonmin_benchmark({("DPC", 3, 3): probs}, n_max=2)
     r = res["DPC"]
     assert r["solves"] == 2 and r["median_ms"] > 0

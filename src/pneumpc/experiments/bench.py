@@ -64,18 +64,32 @@ class _Recorder(Solver):
         return self.inner.solve(prob)
 
 
-def record_problems(circuit: str, nm: int, ndelta: int, n_steps: int = 750) -> tuple[list[HorizonProblem], float]:
-    """The horizon problems of one closed-loop run on the plant (fast solver).
+def _reading(variant: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Controller and plant keys of a reading of the source (experiments.variants)."""
+    from pneumpc.experiments.variants import variant_values
 
-    Returns ``(problems, median step overhead [ms])``.
+    vals = variant_values(variant)
+    ctrl = {k.split(".", 1)[1]: v for k, v in vals.items() if k.startswith("controller.")}
+    plant = {k.split(".", 1)[1]: v for k, v in vals.items() if k.startswith("plant.")}
+    return ctrl, plant
+
+
+def record_problems(circuit: str, nm: int, ndelta: int, n_steps: int = 750,
+                    variant: str = "rig") -> tuple[list[HorizonProblem], float, Any]:
+    """The horizon problems of one closed-loop run on the plant (fast solver), with the
+    prediction forms and plant options of reading ``variant`` (the default: the registry's).
+
+    Returns ``(problems, median step overhead [ms], controller)``.
     """
     from pneumpc.closedloop import simulate_closed_loop
     from pneumpc.experiments.trajectory import standard_setpoint
-    from pneumpc.plant import DPCPlant, VCPlant
+    from pneumpc.plant import DPCPlant, PlantOptions, VCPlant
 
-    cfg = DVMPCConfig(Nm=nm, Ndelta=ndelta, solver="bnb", **WEIGHTS[circuit])
+    ckeys, pkeys = _reading(variant)
+    cfg = DVMPCConfig(Nm=nm, Ndelta=ndelta, solver="bnb", **WEIGHTS[circuit], **ckeys)
     ctrl = DVMPC3P(cfg) if circuit == "DPC" else DVMPC3V(cfg)
-    plant = DPCPlant() if circuit == "DPC" else VCPlant()
+    opts = PlantOptions().replace(**pkeys)
+    plant = DPCPlant(options=opts) if circuit == "DPC" else VCPlant(options=opts)
     ctrl.warmup()
     rec = _Recorder(ctrl.solver)
     ctrl.solver = rec
@@ -87,7 +101,8 @@ def record_problems(circuit: str, nm: int, ndelta: int, n_steps: int = 750) -> t
 
     simulate_closed_loop(plant, ctrl, standard_setpoint, n_steps=n_steps, on_sample=note,
                          warmup=False)
-    return rec.problems, float(np.median(overhead)) if overhead else float("nan")
+    ctrl.solver = rec.inner
+    return rec.problems, float(np.median(overhead)) if overhead else float("nan"), ctrl
 
 
 def _time(solver: Solver, problems: list[HorizonProblem], repeats: int = 3
@@ -166,27 +181,25 @@ def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "V
     ``quick`` uses 150 samples and the horizons (3,3), (5,3), and at most 10
     Bonmin solves.
     """
-    from pneumpc.params import DEFAULT_PARAMS
-    from pneumpc.control.layout import model_array
-
     say = log or (lambda s: None)
     horizons = horizons or (QUICK_HORIZONS if quick else HORIZONS)
     n_steps = n_steps or (150 if quick else 750)
-    mp = model_array(DEFAULT_PARAMS)
     results: list[dict[str, Any]] = []
     kept: dict[tuple[str, int, int], list[HorizonProblem]] = {}
     for circuit in circuits:
         for nm, nd in horizons:
             say(f"{circuit} Nm={nm} Ndelta={nd}: closed loop on the plant ...")
-            problems, overhead = record_problems(circuit, nm, nd, n_steps)
+            problems, overhead, ctrl = record_problems(circuit, nm, nd, n_steps)
             kept[(circuit, nm, nd)] = problems
-            fast = SOLVERS["bnb"](mp, DEFAULT_PARAMS)
+            # the controller's own prediction model (the default reading's forms)
+            mp, params = ctrl.mp, ctrl.params
+            fast = SOLVERS["bnb"](mp, params)
             ms_b, res_b = _time(fast, problems)
             exact: bool | None = None
             checked = 0
             ex_row = None
             if nm <= SOLVERS["exhaustive"].max_nm:
-                exh = SOLVERS["exhaustive"](mp, DEFAULT_PARAMS)
+                exh = SOLVERS["exhaustive"](mp, params)
                 exh.solve(problems[0])                 # warm-up
                 t0 = time.perf_counter()
                 exh.solve(problems[len(problems) // 2])

@@ -120,8 +120,9 @@ def add_fidelity_sections(doc: Any, out: Path, runs: Mapping[str, dict], tables:
           f"stall{': ' + ', '.join(stalled) if stalled else ''}. " + STALL_MECHANISM)
     t = Table("literal_reading", "The published tests under the literal reading",
               pd.DataFrame(lrows, columns=["test", "every move made", "RMSE [mm]", "MSSE [mm]",
-                                           "system energy [J]", "SSE flags", f"{variant}: every move",
-                                           f"{variant}: RMSE [mm]"]))
+                                           "system energy [J]", "SSE flags",
+                                           f"{variant} reading: every move",
+                                           f"{variant} reading: RMSE [mm]"]))
     tables.append(t)
     doc.table(t)
     lit_runs = {n: runs[literal_name(n)] for n in PUBLISHED if literal_name(n) in runs}
