@@ -39,9 +39,12 @@ def main(argv: list[str]) -> None:
             continue
         cfg = apply_overrides(get_experiment(name.split("+")[0]), {**HIDDEN, **extra})
         t0 = time.perf_counter()
-        log = simulate_experiment(cfg).to_pandas()
+        res = simulate_experiment(cfg)
+        log = res.to_pandas()
         t_log = time.perf_counter() - t0
-        fit = fit_twin(log, circuit, list(HIDDEN))
+        # VC: pre-charge as long as the logged run did (what metrics.json says for a run folder)
+        fit = fit_twin(log, circuit, list(HIDDEN),
+                       precharge_s=res.init_time_s if circuit == "VC" else None)
         out["logs"].append({
             "log": name, "circuit": circuit, "duration_s": float(log.t_s.iloc[-1]),
             "log_simulation_s": round(t_log, 2), "fit_wall_s": round(fit.elapsed_s, 2),

@@ -3,7 +3,9 @@
 The logs are made by the twin itself (the closed loop of ``pneumpc run``)
 with hidden payload, friction scale and dead volume; the fit starts at the
 defaults and must recover each hidden value within 5 % from a 7.5 s log
-(within 2 % from a long-test log, slow).
+(within 2 % from a long-test log, slow). The logs carry the experiments'
+seeded sensor noise (100 Pa on the pressures in the rig reading) and the
+encoder's quantisation; the replay has both off.
 """
 
 from __future__ import annotations
@@ -28,12 +30,18 @@ KEYS = ",".join(HIDDEN)
 
 def _log(name: str, extra: dict | None = None) -> pd.DataFrame:
     cfg = apply_overrides(get_experiment(name), {**HIDDEN, **(extra or {})})
-    return simulate_experiment(cfg).to_pandas()
+    res = simulate_experiment(cfg)
+    df = res.to_pandas()
+    df.attrs["init_time_s"] = res.init_time_s  # VC pre-charge, as metrics.json holds it
+    return df
+
+
+NOISE_OFF = {"plant.noise_p": 0.0, "plant.noise_y": 0.0, "plant.noise_n": 0.0}
 
 
 @pytest.fixture(scope="module")
 def dpc_log():
-    """PTest5-Nm5, 7.5 s, hidden M, friction scale, V_a0."""
+    """PTest5-Nm5, 7.5 s, hidden M, friction scale, V_a0 (the experiment's sensor noise, seeded)."""
     return _log("PTest5-Nm5")
 
 
@@ -44,17 +52,18 @@ def _check_recovered(fit, rtol):
         assert np.isfinite(fit.std[k]) and fit.std[k] > 0
 
 
-def test_replay_reproduces_the_log_at_the_truth(dpc_log):
-    """The replay's alignment of commands and delays is that of the closed loop."""
+def test_replay_reproduces_the_log_at_the_truth():
+    """The replay's alignment of commands and delays is that of the closed loop (noise-free log)."""
+    quiet = _log("PTest5-Nm5", NOISE_OFF)
     cfg = apply_overrides(get_experiment("PTest1"), HIDDEN)
-    log = read_log(dpc_log, "DPC")
+    log = read_log(quiet, "DPC")
     rep = replay(log, cfg, "DPC")
-    np.testing.assert_allclose(rep["pa_Pa"], dpc_log.pa_Pa, atol=1e-6)
-    np.testing.assert_allclose(rep["pb_Pa"], dpc_log.pb_Pa, atol=1e-6)
-    np.testing.assert_allclose(rep["y_m"], dpc_log.y_true_m, atol=1e-12)
+    np.testing.assert_allclose(rep["pa_Pa"], quiet.pa_Pa, atol=1e-6)
+    np.testing.assert_allclose(rep["pb_Pa"], quiet.pb_Pa, atol=1e-6)
+    np.testing.assert_allclose(rep["y_m"], quiet.y_true_m, atol=1e-12)
     # a log one sample late is not reproduced: the alignment is tested, not assumed
     late = dict(log, mode=np.r_[1, log["mode"][:-1]])
-    assert np.max(np.abs(replay(late, cfg, "DPC")["pa_Pa"] - dpc_log.pa_Pa)) > 1e3
+    assert np.max(np.abs(replay(late, cfg, "DPC")["pa_Pa"] - quiet.pa_Pa)) > 1e3
 
 
 def test_dpc_three_keys_within_5_percent(dpc_log):
@@ -68,17 +77,38 @@ def test_dpc_three_keys_within_5_percent(dpc_log):
 
 
 def test_noisy_log(tmp_path):
-    """Pressure noise 300 Pa and position noise 2 um before the encoder (seeded)."""
+    """Pressure noise 300 Pa (3x the default) and position noise 2 um before the encoder."""
     log = _log("PTest5-Nm5", {"plant.noise_p": 300.0, "plant.noise_y": 2e-6, "seed": 5})
     fit = fit_twin(log, "DPC", KEYS)
     _check_recovered(fit, 0.05)
 
 
-def test_vc_three_keys_within_5_percent():
-    log = _log("VTest6")
-    fit = fit_twin(log, "VC", KEYS)
+@pytest.fixture(scope="module")
+def vc_log():
+    return _log("VTest6")
+
+
+def test_vc_three_keys_within_5_percent(vc_log):
+    fit = fit_twin(vc_log, "VC", KEYS, precharge_s=vc_log.attrs["init_time_s"])
     _check_recovered(fit, 0.05)
     assert "pt_Pa" in fit.residuals
+    assert fit.precharge["steps"] == round(vc_log.attrs["init_time_s"] / 0.01)
+
+
+def test_vc_precharge_from_metrics_json(vc_log, tmp_path, capsys):
+    """A run folder's metrics.json gives the pre-charge length; without it the supervisor's rule."""
+    run = tmp_path / "run"
+    run.mkdir()
+    vc_log.to_parquet(run / "timeseries.parquet")
+    (run / "metrics.json").write_text(json.dumps({"init_time_s": vc_log.attrs["init_time_s"]}))
+    fit = fit_twin(run / "timeseries.parquet", "VC", "params.geometry.M", max_nfev=3)
+    assert "metrics.json" in fit.precharge["source"]
+    assert fit.precharge["steps"] == round(vc_log.attrs["init_time_s"] / 0.01)
+    (run / "metrics.json").unlink()
+    fit = fit_twin(run / "timeseries.parquet", "VC", "params.geometry.M", max_nfev=3)
+    assert fit.precharge["steps"] is None and "supervisor" in fit.precharge["source"]
+    with pytest.raises(PneumpcInputError, match="precharge_s"):
+        fit_twin(vc_log, "VC", "params.geometry.M", precharge_s=-1.0)
 
 
 @pytest.mark.slow

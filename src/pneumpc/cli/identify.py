@@ -252,8 +252,12 @@ def _pairs(items: tuple[str, ...], opt: str) -> dict[str, str]:
               help="Bounds of a fitted key in SI (default: docs/identification.md). Repeatable.")
 @click.option("--max-nfev", type=click.IntRange(1, 100000), default=None,
               help="Cap on optimiser evaluations (default 100 per key + 100).")
+@click.option("--precharge-s", type=float, default=None,
+              help="VC: the logged run's tank pre-charge duration [s] (default: init_time_s of the "
+                   "metrics.json next to LOG, else until the replayed tank reads 200 kPa).")
 def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Path | None,
-             sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None) -> None:
+             sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None,
+             precharge_s: float | None) -> None:
     """Calibrate the twin to a closed-loop log (SPEC 15).
 
     LOG is the timeseries.parquet of `pneumpc run` / `pneumpc rig run` or a CSV with the
@@ -277,12 +281,14 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
         if not sep:
             raise PneumpcInputError(f"--bounds {key}={text!r} must be LO:HI, two numbers, e.g. 0.5:5")
     fit = fit_twin(log, circuit.upper(), fit_keys, config=config_file, overrides=_pairs(sets, "--set"),
-                   bounds=bnd, max_nfev=max_nfev)
+                   bounds=bnd, max_nfev=max_nfev, precharge_s=precharge_s)
     for k in fit.keys:
         click.echo(f"{k} = {fit.fitted[k]:.6g} +- {fit.std[k]:.2g} (start {fit.start[k]:.6g})")
     click.echo("residual RMS: " + ", ".join(
         f"{ch} {r['rms_start']:.3g} -> {r['rms']:.3g} {r['unit']}" for ch, r in fit.residuals.items())
         + f"; {fit.replays} replays, {fit.elapsed_s:.1f} s")
+    if fit.circuit == "VC":
+        click.echo(f"pre-charge: {fit.precharge['source']}")
     _write(out, fit.to_dict(), fit.to_params_dict(), fit, f"{fit.circuit} twin calibration")
     (out / "config.toml").write_text(
         f"# {fit.circuit} twin calibration: every fitted key; use with "

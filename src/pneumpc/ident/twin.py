@@ -7,7 +7,8 @@ sample ``t_k``, the measurements and the mode (and VC pump switch)
 digital twin (:func:`pneumpc.plant.make_plant`) -- ``plant.step(mode[k],
 pump_on[k])``, so the plant applies each command after its actuation delay
 exactly as in :func:`pneumpc.closedloop.simulate_closed_loop`; for VC the tank
-is first pre-charged by the supervisor as before tracking -- and fits the
+is first pre-charged (M1, pump on) for as long as the logged run did
+(``init_time_s`` of its ``metrics.json``), or by the supervisor's rule -- and fits the
 named configuration keys (``params.*`` and ``plant.*``, the keys of
 :func:`pneumpc.experiments.config.apply_overrides`, so validation is shared)
 to the logged measurements with :func:`scipy.optimize.least_squares`.
@@ -226,8 +227,14 @@ def _bounds(keys: list[str], start: np.ndarray, defaults: Any,
     return lo, hi
 
 
-def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str) -> dict[str, np.ndarray]:
+def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
+           precharge_steps: int | None = None) -> dict[str, np.ndarray]:
     """Replay the logged commands through the twin of ``cfg`` (noise off).
+
+    ``precharge_steps`` (VC): pre-charge for exactly this many samples (M1,
+    pump on), as the logged run did; None: until the replay's tank reads
+    ``tank.precharge_Pa`` (the supervisor's rule; with sensor noise in the
+    log its pre-charge may have ended a sample or two apart).
 
     Returns one array per channel of :func:`twin_channels` (``y_m`` is the
     true, unquantised position), aligned with the log's rows: row ``k`` is
@@ -243,7 +250,10 @@ def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str) -> dict[str, n
             f"pass --set params.timing.Ts={float(log['Ts']):g}")
     y0 = min(max(float(log["y_m"][0]), cfg.params.geometry.y_min), cfg.params.geometry.y_max)
     meas = plant.reset(y=y0, pa=float(log["pa_Pa"][0]), pb=float(log["pb_Pa"][0]))
-    if c == "VC":  # as before tracking (closedloop.py): M1, pump on, until the tank reads 200 kPa
+    if c == "VC" and precharge_steps is not None:  # as the logged run pre-charged
+        for _ in range(int(precharge_steps)):
+            meas = plant.step(1, True)
+    elif c == "VC":  # as before tracking (closedloop.py): M1, pump on, until the tank reads 200 kPa
         from pneumpc.control.supervisor import TankSupervisor
 
         meas = TankSupervisor(cfg.params.tank).precharge(plant, meas).measurement
@@ -311,6 +321,7 @@ class TwinFit:
     replay_start: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     replay_fit: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     base: str = ""
+    precharge: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``params.json``): ``fitted``, ``uncertainty``, per-key detail, residuals."""
@@ -334,6 +345,7 @@ class TwinFit:
             "elapsed_s": self.elapsed_s,
             "success": self.success,
             "message": self.message,
+            "precharge": dict(self.precharge),
             "samples": int(self.log["t_s"].size) if self.log else 0,
             "Ts": float(self.log["Ts"]) if self.log else None,
         }
@@ -396,6 +408,7 @@ def fit_twin(
     bounds: Mapping[str, tuple[float, float]] | None = None,
     scales: Mapping[str, float] | None = None,
     max_nfev: int | None = None,
+    precharge_s: float | None = None,
 ) -> TwinFit:
     """Fit configuration keys of the twin to a closed-loop log (SPEC 15).
 
@@ -422,6 +435,11 @@ def fit_twin(
         Residual scale per channel [m or Pa], replacing :data:`DEFAULT_SCALES`.
     max_nfev : int, optional
         Cap on replays (default ``100 * (len(keys) + 1)``).
+    precharge_s : float, optional
+        VC: duration of the logged run's tank pre-charge [s]; by default
+        ``init_time_s`` of the ``metrics.json`` next to a log file (as
+        ``pneumpc run`` / ``rig run`` write it), else the supervisor's rule
+        (:func:`replay`).
 
     Returns
     -------
@@ -444,6 +462,7 @@ def fit_twin(
         if ch not in sc or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise PneumpcInputError(f"residual scale {ch}={v!r}: channels are {', '.join(sc)}, scales > 0")
         sc[ch] = float(v)
+    pre_steps, pre_src = _precharge(data, c, precharge_s, float(log["Ts"]))
     chans = twin_channels(c)
     obs = np.concatenate([log[ch] for ch in chans])
     w = np.concatenate([np.full(log["t_s"].size, 1.0 / sc[ch]) for ch in chans])
@@ -457,7 +476,7 @@ def fit_twin(
 
     def run(x: np.ndarray) -> np.ndarray:
         n_rep[0] += 1
-        rep = replay(log, cfg_at(x), c)
+        rep = replay(log, cfg_at(x), c, pre_steps)
         return np.concatenate([rep[ch] for ch in chans])
 
     fail = np.full(obs.size, 1e3)
@@ -472,14 +491,14 @@ def fit_twin(
 
     t0 = time.perf_counter()
     try:
-        start_rep = replay(log, cfg_at(x0), c)
+        start_rep = replay(log, cfg_at(x0), c, pre_steps)
     except SimulationError as exc:
         raise PneumpcInputError(f"the twin cannot replay the log at the default values: {exc}") from None
     sol = least_squares(resid, x0 / typ, bounds=(lo / typ, hi / typ), method="trf", diff_step=1e-2,
                         x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
     elapsed = time.perf_counter() - t0
     xf = np.clip(sol.x * typ, lo, hi)
-    fit_rep = replay(log, cfg_at(xf), c)
+    fit_rep = replay(log, cfg_at(xf), c, pre_steps)
     m, n = obs.size, len(ks)
     s2 = 2.0 * float(sol.cost) / max(m - n, 1)
     jac = np.asarray(sol.jac)
@@ -503,4 +522,28 @@ def fit_twin(
         cost=float(sol.cost), nfev=int(sol.nfev), replays=n_rep[0] + 2, elapsed_s=elapsed, success=bool(sol.success),
         message=msg, scales={ch: sc[ch] for ch in chans}, config=cfg_at(xf), log=log,
         replay_start=start_rep, replay_fit=fit_rep, base=defaults.name,
+        precharge={"source": pre_src, "steps": pre_steps},
     )
+
+
+def _precharge(data: Any, circuit: str, precharge_s: float | None, Ts: float) -> tuple[int | None, str]:
+    """(pre-charge samples or None, where that came from) for the VC replay."""
+    if circuit != "VC":
+        return None, "none (DPC)"
+    if precharge_s is None and isinstance(data, (str, Path)):
+        mpath = Path(data).parent / "metrics.json"
+        if mpath.is_file():
+            import json
+
+            try:
+                v = json.loads(mpath.read_text()).get("init_time_s")
+            except (ValueError, OSError, AttributeError):
+                v = None
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0:
+                return int(round(v / Ts)), f"init_time_s = {v:g} s of {mpath}"
+    if precharge_s is None:
+        return None, "supervisor rule (until the replayed tank reads tank.precharge_Pa)"
+    if isinstance(precharge_s, bool) or not isinstance(precharge_s, (int, float)) or \
+            not math.isfinite(precharge_s) or precharge_s < 0:
+        raise PneumpcInputError(f"precharge_s = {precharge_s!r} must be a number of seconds >= 0")
+    return int(round(precharge_s / Ts)), f"precharge_s = {precharge_s:g} s (given)"
