@@ -148,7 +148,8 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     e["detected_by"] = reasons + (["watchdog"] if trips and link else [])
     safe_ms = None
     if fault is not None and fault.kind == "comms-loss" and trips and onset:
-        safe_ms = (trips[0].wall_s - onset[0].wall_s) * 1e3
+        # the rig's watchdog switched every output off (or found them off: 0 ms)
+        safe_ms = 0.0 if trips[0].detail else (trips[0].wall_s - onset[0].wall_s) * 1e3
     elif fault is not None:
         hit = np.nonzero(in_fault & np.isin(fb, [r for r in set(fb)
                                                  if r and (link or r != "overrun")]))[0]

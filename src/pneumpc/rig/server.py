@@ -184,6 +184,9 @@ class RigServer:
                     self.trips += 1
                     self.tripped = True
                     self.twin.events.append(TwinEvent("watchdog", self.twin.k, now))
+                else:      # the writer went silent with every output already off
+                    self.twin.events.append(TwinEvent("watchdog", self.twin.k, now,
+                                                      "outputs already off"))
                 self.twin.force_off()
                 self.writer = None
                 return True
