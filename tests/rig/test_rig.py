@@ -241,3 +241,47 @@ def test_bad_input_exits_2_with_a_clear_message(args, msg, tmp_path):
         busy.close()
     assert r.returncode == 2, r.stderr
     assert msg in r.stderr
+
+
+def test_ctrl_c_turns_the_outputs_off_at_once_and_keeps_the_data(tmp_path):
+    """SIGINT to `pneumpc rig run` mid-run: every coil off well before the rig's watchdog
+    (2 s here) could do it, the record kept and marked incomplete."""
+    import json
+
+    srv = RigServer("DPC", DPC.params, DPC.plant, port=0, watchdog_s=2.0).start()
+    out = tmp_path / "run"
+    proc = subprocess.Popen([os.path.join(os.path.dirname(PY), "pneumpc"), "rig", "run",
+                             "PTest5-Nm5", "--io", f"modbus://127.0.0.1:{srv.port}", "--out",
+                             str(out), "--duration", "6"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        c = client(srv.port)
+        t0 = time.perf_counter()
+        while srv.writer is None or srv.twin.k_first is None or \
+                srv.twin.k - srv.twin.k_first < 150:          # 1.5 s into the run
+            assert time.perf_counter() - t0 < 120 and proc.poll() is None
+            time.sleep(0.01)
+        # a moment when some output is on (the controller is moving the carriage)
+        while not any(coils(c)):
+            assert time.perf_counter() - t0 < 120
+            time.sleep(0.002)
+        proc.send_signal(signal.SIGINT)
+        t_int = time.perf_counter()
+        while any(coils(c)):
+            assert time.perf_counter() - t_int < 1.0
+            time.sleep(0.001)
+        assert time.perf_counter() - t_int < 0.5               # not the 2 s watchdog
+        proc.wait(timeout=60)
+        assert proc.returncode != 0
+        st = json.loads((out / "status.json").read_text())
+        assert st["status"] == "incomplete"
+        import pandas as pd
+
+        df = pd.read_parquet(out / "timeseries.parquet")
+        assert len(df) >= 100
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["status"] == "incomplete" and m["loop"]["samples"] == len(df)
+        c.close()
+    finally:
+        proc.kill()
+        srv.stop()
