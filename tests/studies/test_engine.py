@@ -74,12 +74,13 @@ def test_rows_equal_single_runs_and_rerun_reuses(tmp_path):
 
 
 def test_failed_run_is_recorded_and_others_go_on(tmp_path):
-    # an ARX without delay cannot run with the rig's direct pump path: the plant raises
+    # an ARX without delay cannot run with the direct pump path: the plant raises
     # inside the worker, after the configuration passed validation
     spec = load_study(_write(tmp_path / "s.toml", """
         experiment = "PTest5"
         [set]
         n_patterns = 0
+        "plant.pump_command_path" = "direct"
         [grid]
         "params.pumps.A.arx.delay" = [0, 2]
     """))
@@ -109,7 +110,7 @@ def test_unreachable_scheduler_fails_fast(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert "cannot reach the Dask scheduler" in r.stderr
-    assert time.monotonic() - t0 < 30  # 10 s connect timeout plus start-up and warm-up
+    assert time.monotonic() - t0 < 25  # the 10 s connect timeout plus start-up; no warm-up first
     del spec
 
 

@@ -167,7 +167,8 @@ def warm_numba(cfgs: Sequence[Any]) -> float:
 
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None,
-                connect_timeout_s: float = 10.0) -> Iterator[Any]:
+                connect_timeout_s: float = 10.0,
+                prepare: Callable[[], Any] | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: a local cluster, or the scheduler at ``scheduler``.
 
     Parameters
@@ -178,6 +179,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
         Address of an existing scheduler, e.g. ``tcp://127.0.0.1:8786``.
     connect_timeout_s : float
         How long to try to reach ``scheduler`` [s].
+    prepare : callable, optional
+        Called once before the work starts: after connecting to ``scheduler``
+        (so an unreachable one fails fast), before a local cluster's workers
+        start (so they find warm numba caches).
 
     Raises
     ------
@@ -205,6 +210,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
                 f"({type(exc).__name__}); start one with `dask scheduler` and workers with "
                 f"`dask worker {scheduler}`, or leave out --scheduler for a local cluster") from None
         try:
+            if prepare is not None:
+                prepare()
             yield client
         finally:
             client.close()
@@ -212,8 +219,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
     n = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise PneumpcInputError(f"--workers {workers!r} must be an integer >= 1")
+    if prepare is not None:
+        prepare()
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+                           dashboard_address=":0", silence_logs=logging.ERROR)  # no fixed port
     client = Client(cluster)
     try:
         yield client

@@ -133,10 +133,11 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     bar = None
     try:
         if todo:
-            warm_s = warm_numba([points[i][1] for i in todo])
-            summary["numba_warm_s"] = warm_s
+            def warm() -> None:
+                summary["numba_warm_s"] = warm_numba([points[i][1] for i in todo])
+
             tasks = [RunTask(points[i][1], str(out / RUNS / fps[i]), spec.timeseries) for i in todo]
-            with dask_client(workers, scheduler) as client:
+            with dask_client(workers, scheduler, prepare=warm) as client:
                 summary["workers"] = len(client.scheduler_info().get("workers", {}))
                 cb = None
                 if progress:

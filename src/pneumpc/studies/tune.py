@@ -135,8 +135,8 @@ def tune_study(spec: TuneSpec, out_dir: str | Path, *, trials: int, workers: int
         if todo:
             from distributed import as_completed
 
-            warm_numba([_config(spec, {})])
-            with dask_client(workers, scheduler) as client:
+            with dask_client(workers, scheduler,
+                             prepare=lambda: warm_numba([_config(spec, {})])) as client:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
                 summary["workers"] = nw
                 if progress:
