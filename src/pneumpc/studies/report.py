@@ -100,7 +100,9 @@ def _effects_figure(df: pd.DataFrame, keys: Sequence[str], metrics: Sequence[str
             if len(ux) <= 12:
                 ax.plot(ux, means, "-", c="tab:blue")
             if cats is not None:
-                ax.set_xticks(range(len(cats)), cats, fontsize=7, rotation=20)
+                many = len(cats) > 5
+                ax.set_xticks(range(len(cats)), cats, fontsize=6 if many else 7,
+                              rotation=70 if many else 20, ha="right" if many else "center")
             ax.set_xlabel(k, fontsize=8)
             ax.set_ylabel(_label(m), fontsize=8)
             ax.grid(alpha=0.3)

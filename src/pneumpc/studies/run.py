@@ -68,9 +68,7 @@ def _table(points: list[tuple[dict[str, Any], Any]], rows: list[dict[str, Any] |
         r["fingerprint"] = fp
         r["run_dir"] = f"{RUNS}/{fp}"
         recs.append(r)
-    df = pd.DataFrame.from_records(recs)
-    # a key holding mixed types (e.g. 1 and 1.5) is stored as float; strings stay strings
-    return df
+    return pd.DataFrame.from_records(recs)
 
 
 def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = None,
