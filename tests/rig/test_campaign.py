@@ -1,0 +1,42 @@
+"""The fault campaign (SPEC 13) on a short list: faults.json has the documented fields,
+every run survives with complete data, comms-loss reaches the safe state within the
+watchdog bound, and the summary says which faults degrade tracking."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pneumpc.rig.campaign import campaign_faults, run_campaign
+from pneumpc.rig.faults import KINDS, parse_fault
+
+FIELDS = {"fault", "survived", "detected", "safe_state_ms", "max_abs_error_mm", "recovered",
+          "data_complete"}
+
+
+def test_the_standard_campaign_covers_every_kind_both_directions():
+    for circuit in ("DPC", "VC"):
+        fl = campaign_faults(circuit, 1.0, 1.5)
+        assert {f.kind for f in fl} == set(KINDS)
+        assert len(fl) >= 16
+        drifts = [f.value for f in fl if f.kind == "drift"]
+        assert min(drifts) < 0 < max(drifts)
+
+
+@pytest.mark.slow
+def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
+    faults = [parse_fault(s, "DPC") for s in
+              ("comms-loss:link:1.0:0.5", "stuck:pa:1.0:1.0", "stuck-open:EV1:1.0:1.0")]
+    doc = run_campaign("DPC", tmp_path, duration_s=2.5, faults=faults, echo=lambda s: None)
+    on_disk = json.loads((tmp_path / "faults.json").read_text())
+    assert on_disk["circuit"] == "DPC" and len(on_disk["faults"]) == 3
+    for e in doc["faults"]:
+        assert FIELDS <= set(e)
+        assert e["survived"] and e["data_complete"], e
+    loss = doc["faults"][0]
+    assert loss["detected"] and loss["safe_state_ms"] is not None
+    assert 0.0 <= loss["safe_state_ms"] <= 100.0 + 20.0
+    md = (tmp_path / "faults.md").read_text()
+    assert "Baseline (no fault)" in md and "stuck-open:EV1" in md
+    assert (tmp_path / "faults.html").read_text().startswith("<!doctype html>")
