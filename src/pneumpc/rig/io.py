@@ -237,6 +237,11 @@ class ModbusIO:
         self.timeout_s = float(timeout_s)
         self.client: Any = None
         self.reconnects = 0
+        # the loop records every failed request itself (fallback "I/O error: ..."); pymodbus's
+        # own log lines would only interleave with the output
+        import logging
+
+        logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
     def _connect(self, connect_timeout_s: float) -> None:
         from pymodbus.client import ModbusTcpClient
