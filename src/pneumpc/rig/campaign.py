@@ -140,8 +140,11 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     # detection: the loop's own verdicts (bad or stuck measurement), or for link faults the
     # link errors, overruns and the rig's watchdog (elsewhere an overrun is the machine's)
     link = fault is not None and fault.kind.startswith("comms")
-    reasons = sorted({r.split(":")[0] for r in fb[in_fault] if r
-                      and (link or (r != "overrun" and not r.startswith("I/O error")))})
+
+    def counts(r: str) -> bool:
+        return bool(r) and (link or (r != "overrun" and not r.startswith("I/O error")))
+
+    reasons = sorted({r.split(":")[0] for r in fb[in_fault] if counts(r)})
     trips = [ev for ev in server.events if ev.kind == "watchdog"] if server is not None else []
     onset = [ev for ev in server.events if ev.kind == "fault-on"] if server is not None else []
     e["detected"] = bool(reasons) or (link and bool(trips))
@@ -151,8 +154,7 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
         # the rig's watchdog switched every output off (or found them off: 0 ms)
         safe_ms = 0.0 if trips[0].detail else (trips[0].wall_s - onset[0].wall_s) * 1e3
     elif fault is not None:
-        hit = np.nonzero(in_fault & np.isin(fb, [r for r in set(fb)
-                                                 if r and (link or r != "overrun")]))[0]
+        hit = np.nonzero(in_fault & np.isin(fb, [r for r in set(fb) if counts(r)]))[0]
         if hit.size:
             safe_ms = float(max(t[hit[0]] - a, 0.0) * 1e3)
     e["safe_state_ms"] = safe_ms
