@@ -28,7 +28,6 @@ from __future__ import annotations
 import gc
 import math
 import os
-import queue
 import sys
 import threading
 import time
@@ -132,13 +131,16 @@ def _record_main(run_dir: str, experiment: str, fingerprint: str, chunk_rows: in
     rec._status = dict(status)
     ready.set()
     while True:
-        try:
-            item = q.get(timeout=1.0)
-        except queue.Empty:
+        if not q.poll(1.0):
             if os.getppid() != parent:      # the loop's process is gone (kill -9): keep what came
                 rec.flush()
                 return
             continue
+        try:
+            item = q.recv()
+        except EOFError:                    # the loop's end of the pipe closed
+            rec.flush()
+            return
         if item is None:
             rec.flush()
             return
@@ -158,29 +160,35 @@ class _Writer:
 
         ctx = mp.get_context("spawn")
         self.rec = rec
-        self.q = ctx.Queue()
+        # a plain pipe written by the loop thread itself: a Queue's feeder thread (normal
+        # priority) would take the interpreter lock the real-time loop needs
+        child, self.q = ctx.Pipe(duplex=False)
         self.ready = ctx.Event()
         self.proc = ctx.Process(
             target=_record_main, daemon=True, name="rig-recorder",
             args=(str(rec.dir), rec.experiment, rec.fingerprint, rec.chunk_rows,
-                  dict(rec._status), self.q, os.getpid(), self.ready))
+                  dict(rec._status), child, os.getpid(), self.ready))
+        self._child = child
         self.error: BaseException | None = None
         self.rows = 0
 
     def start(self) -> None:
         self.proc.start()
+        self._child.close()                # the child holds its end
         self.ready.wait(timeout=30)        # imported and listening before the loop starts
 
     def put(self, item: Any) -> None:
         if item[0] == "row":
             self.rows += 1
-        self.q.put(item)
+        self.q.send(item)
 
     def stop(self) -> None:
-        self.q.put(None)
-        self.q.close()
-        self.q.join_thread()
+        try:
+            self.q.send(None)
+        except OSError:
+            pass
         self.proc.join(timeout=60)
+        self.q.close()
         if self.proc.exitcode != 0:
             self.error = RuntimeError(f"recorder process exit code {self.proc.exitcode}")
         self.rec._n = self.rows           # what the parts on disk hold

@@ -217,6 +217,9 @@ class RigServer:
     # ------------------------------------------------------------------ network
     def _accept_loop(self) -> None:
         assert self._sock is not None
+        # every thread of the server at the same real-time priority: a normal-priority thread
+        # holding the interpreter lock while the OS preempts it would stall the others
+        _realtime_thread()
         while not self._stop.is_set():
             try:
                 conn, _ = self._sock.accept()
