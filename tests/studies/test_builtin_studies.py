@@ -21,7 +21,8 @@ from pneumpc.studies.spec import expand, load_study, load_tune
 ROOT = Path(__file__).resolve().parents[2]
 STUDIES = ROOT / "studies"
 RUNS = {"payload": 28, "mismatch-friction": 20, "mismatch-rod-leak": 16, "mismatch-valve": 20,
-        "mismatch-pump": 20, "duty-cycle": 20, "duty-cycle-noleak": 10}
+        "mismatch-pump": 20, "duty-cycle": 20, "duty-cycle-noleak": 10,
+        "seeds": 32}
 TUNES = ("front-dpc-nm3", "front-dpc-nm5", "front-vc-nm3")
 SETTINGS = ("PTest5", "VTest6", "PTest5-Nm5", "VTest6-Nm5")
 
@@ -116,3 +117,23 @@ def test_duty_cycle_map_is_one_minus_dpc_over_vc_per_cycle(tmp_path, capsys):
     row30 = next(line for line in text.splitlines() if line.startswith("| 30 | 30.0 | 550.0 |"))
     assert "| 600.0 |" in row30 and "| 95.0% |" in row30
     assert (out / "duty-cycle.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_workers_are_warm_before_the_first_run():
+    """engine.warm_workers (used by study run / tune): every worker has imported the run
+    code and hashed the source before any task, so no run pays it (docs/studies.md 7)."""
+    import sys
+
+    from pneumpc.studies.engine import dask_client, warm_workers
+
+    def state() -> tuple[bool, int]:
+        from pneumpc.experiments.config import source_fingerprint
+
+        return "pneumpc.experiments.runner" in sys.modules, source_fingerprint.cache_info().currsize
+
+    cfg = apply_overrides(get_experiment("PTest5"), {"n_patterns": 0})
+    with dask_client(workers=2) as client:
+        assert warm_workers(client, [cfg, cfg]) > 0.0
+        after = client.run(state)
+    assert len(after) == 2 and all(v == (True, 1) for v in after.values())

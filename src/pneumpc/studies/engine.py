@@ -37,8 +37,8 @@ import pandas as pd
 
 from pneumpc.errors import PneumpcInputError
 
-__all__ = ["RunTask", "run_task", "dask_client", "warm_numba", "execute", "metric_row",
-           "prepare_study_dir", "write_table", "ExecutionStats"]
+__all__ = ["RunTask", "run_task", "dask_client", "warm_numba", "warm_workers", "execute",
+           "metric_row", "prepare_study_dir", "write_table", "ExecutionStats"]
 
 #: file names inside a study folder
 STUDY_JSON = "study.json"
@@ -162,6 +162,48 @@ def warm_numba(cfgs: Sequence[Any]) -> float:
             simulate_experiment(apply_overrides(cfg, {"n_patterns": 0}))
         except Exception:  # noqa: BLE001 - the real run will record the error
             pass
+    return time.perf_counter() - t0
+
+
+def _warm_set(cfgs: Sequence[Any]) -> list[Any]:
+    """One configuration per (circuit, solver) pair: what :func:`warm_numba` compiles."""
+    seen: dict[tuple[str, str], Any] = {}
+    for cfg in cfgs:
+        key = (cfg.circuit, getattr(cfg.controller, "solver", type(cfg.controller).__name__))
+        seen.setdefault(key, cfg)
+    return list(seen.values())
+
+
+def _warm_worker(cfgs: Sequence[Any]) -> float:
+    """Import the run code and load the compiled kernels in this worker process [s]."""
+    t0 = time.perf_counter()
+    import pneumpc.experiments.runner  # noqa: F401 - the imports run_task needs
+    from pneumpc.experiments.config import source_fingerprint
+
+    source_fingerprint()  # hashes the package source once per process (cached)
+    warm_numba(cfgs)
+    return time.perf_counter() - t0
+
+
+def warm_workers(client: Any, cfgs: Sequence[Any]) -> float:
+    """Prepare every worker before the runs start: imports, source hash, numba kernels [s].
+
+    Without it the first task on each worker pays these (about a second), which
+    shows up as idle workers at the start of the study. One worker per host is
+    warmed at a time (on a remote machine with a cold cache the first one
+    compiles and writes the cache, so no two processes write it at once), then
+    the others of each host together.
+    """
+    t0 = time.perf_counter()
+    warm = _warm_set(cfgs)
+    by_host: dict[str, list[str]] = {}
+    for addr, info in client.scheduler_info().get("workers", {}).items():
+        by_host.setdefault(str(info.get("host", addr)), []).append(addr)
+    for addrs in by_host.values():
+        client.run(_warm_worker, warm, workers=addrs[:1])
+    rest = [a for addrs in by_host.values() for a in addrs[1:]]
+    if rest:
+        client.run(_warm_worker, warm, workers=rest)
     return time.perf_counter() - t0
 
 

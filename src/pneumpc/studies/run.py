@@ -25,7 +25,7 @@ import pandas as pd
 
 from pneumpc.studies.engine import (
     RUNS, STUDY_JSON, RunTask, dask_client, execute, metric_row, prepare_study_dir, read_run,
-    warm_numba, write_table,
+    warm_numba, warm_workers, write_table,
 )
 from pneumpc.studies.pareto import pareto_mask
 from pneumpc.studies.spec import StudySpec, expand
@@ -137,6 +137,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
             tasks = [RunTask(points[i][1], str(out / RUNS / fps[i]), spec.timeseries) for i in todo]
             with dask_client(workers, scheduler, prepare=warm) as client:
                 summary["workers"] = len(client.scheduler_info().get("workers", {}))
+                summary["workers_warm_s"] = warm_workers(client, [t.cfg for t in tasks])
                 cb = None
                 if progress:
                     from tqdm import tqdm

@@ -34,7 +34,7 @@ import pandas as pd
 from pneumpc.errors import PneumpcInputError
 from pneumpc.studies.engine import (
     RUNS, STUDY_JSON, RunTask, dask_client, metric_row, prepare_study_dir, read_run, run_task,
-    warm_numba, write_table,
+    warm_numba, warm_workers, write_table,
 )
 from pneumpc.studies.pareto import pareto_mask
 from pneumpc.studies.run import StudyResult
@@ -139,6 +139,7 @@ def tune_study(spec: TuneSpec, out_dir: str | Path, *, trials: int, workers: int
                              prepare=lambda: warm_numba([_config(spec, {})])) as client:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
                 summary["workers"] = nw
+                summary["workers_warm_s"] = warm_workers(client, [_config(spec, {})])
                 if progress:
                     from tqdm import tqdm
 
