@@ -93,7 +93,8 @@ def _sweep_axes(ax_r, ax_e, df: pd.DataFrame, key: str, xlabel: str, scale: floa
             ax_r.plot(st[key].to_numpy(float) / scale, st["rmse_mm"], "x", color="k", ms=7)
             ax_e.plot(st[key].to_numpy(float) / scale, st["energy_system_J"], "x", color="k", ms=7)
     ax_r.set_ylabel("RMSE [mm]")
-    ax_e.set_ylabel("system energy [J]")
+    ax_e.set_yscale("log")  # VC totals carry the ~420 J tank pre-charge; DPC's are ~50 J
+    ax_e.set_ylabel("system energy [J] (log)")
     ax_e.set_xlabel(xlabel)
     for a in (ax_r, ax_e):
         a.grid(alpha=0.3)
@@ -111,6 +112,26 @@ def payload(res: Path, out: Path) -> None:
     _save(fig, out / "payload.png")
     print("\n### payload (plant.mass_scale)\n")
     print(_table(df, "plant.mass_scale", "mass x"))
+
+
+def seeds(res: Path) -> None:
+    """Markdown: the spread of each metric over the noise seeds of the nominal settings."""
+    f = res / "seeds" / "results.parquet"
+    if not f.exists():
+        return _note(f"skip seeds: {f} missing")
+    df = pd.read_parquet(f)
+    print("\n### seeds: nominal settings over 8 noise seeds (mean, std, min-max)\n")
+    print("| setting | RMSE mm | MSSE mm | system energy J | stalled runs |")
+    print("|---|---|---|---|---|")
+    for s in SETTINGS:
+        d = df[df["experiment"] == s]
+        if d.empty:
+            continue
+        cells = []
+        for k, fmt in (("rmse_mm", ".2f"), ("msse_mm", ".2f"), ("energy_system_J", ".1f")):
+            v = d[k].astype(float)
+            cells.append(f"{v.mean():{fmt}} +- {v.std(ddof=0):{fmt}} ({v.min():{fmt}}-{v.max():{fmt}})")
+        print(f"| {s} | " + " | ".join(cells) + f" | {int(d['stalled'].astype(bool).sum())} of {len(d)} |")
 
 
 def mismatch(res: Path, out: Path) -> None:
@@ -186,12 +207,12 @@ def fronts(res: Path, out: Path) -> None:
         if pub is not None:
             dom = fr[(fr["energy_system_J"] <= pub["energy_system_J"])
                      & (fr["rmse_mm"] <= pub["rmse_mm"])]
-            print(f"\npublished ({base}): energy {pub['energy_system_J']:.1f} J, RMSE "
+            print(f"\n- published ({base}): energy {pub['energy_system_J']:.1f} J, RMSE "
                   f"{pub['rmse_mm']:.2f} mm, MSSE {pub['msse_mm']:.2f} mm, stalled "
                   f"{bool(pub['stalled'])}; front points dominating it: {len(dom)}")
             if len(dom):
                 best = dom.sort_values("energy_system_J").iloc[0]
-                print(f"  least-energy dominating point: {best['energy_system_J']:.1f} J "
+                print(f"- least-energy dominating point: {best['energy_system_J']:.1f} J "
                       f"({1 - best['energy_system_J'] / pub['energy_system_J']:.0%} less), "
                       f"RMSE {best['rmse_mm']:.2f} mm")
 
@@ -252,9 +273,10 @@ def duty_cycle(res: Path, out: Path) -> None:
         m0 = _metrics(d, df[df["experiment"].str.startswith("VC")].iloc[0])
         c_refill = float(m0["init_energy_J"]) / (200.0 - 101.325)
         how = "no replenishment in the study: pre-charge energy / 98.7 kPa (a lower bound)"
-    print(f"replenishment cost: {c_refill:.2f} J/kPa ({how})\n")
+    refill_note = f"Refill cost: {c_refill:.2f} J/kPa ({how}).\n"
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 3.6), squeeze=False)
     print("\n### duty cycle: saving 1 - E_DPC/E_VC after N cycles (VC pre-charge included)\n")
+    print(refill_note)
     for j, (label, dpc, vc) in enumerate(pairs):
         grid = []
         for idle in idles:
@@ -266,12 +288,12 @@ def duty_cycle(res: Path, out: Path) -> None:
         n = min(len(g) for g in grid)
         z = np.array([g[:n] for g in grid]) * 100.0
         ax = axes[0, j]
-        im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis",
+        im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis", vmin=0.0, vmax=100.0,
                        extent=(0.5, n + 0.5, -0.5, len(idles) - 0.5))
         for a, idle in enumerate(idles):
             for c in range(n):
                 ax.text(c + 1, a, f"{z[a, c]:.1f}", ha="center", va="center", fontsize=6,
-                        color="w" if z[a, c] < np.nanmean(z) else "k")
+                        color="w" if z[a, c] < 60.0 else "k")
         ax.set_yticks(range(len(idles)), [f"{i:g}" for i in idles])
         ax.set_xticks(range(1, n + 1))
         ax.set_xlabel("completed working cycles N")
@@ -296,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/figures/studies"))
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
+    seeds(a.results)
     payload(a.results, a.out)
     mismatch(a.results, a.out)
     fronts(a.results, a.out)
