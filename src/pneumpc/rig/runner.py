@@ -365,6 +365,17 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                                                     f"stopped safely")
                     break
                 i += 1
+                if realtime:
+                    # the failed request took its time-out: the deadlines it covered are safe
+                    # samples of the same failure (not overruns of the controller)
+                    missed = int((time.perf_counter() - (t_start + i * Ts)) // Ts) + 1
+                    for _ in range(max(missed, 0)):
+                        if loop.done:
+                            break
+                        s_ = loop.safe_command(last_meas, err + " (deadline passed)")
+                        if s_.phase == "track":
+                            record(s_, None, math.nan, 0.0, 0.0, False)
+                        i += 1
                 continue
             last_meas = reading.meas
             held[0] = reading
