@@ -40,8 +40,9 @@ COMPARED: dict[str, tuple[tuple[str, str], ...]] = {
 }
 #: plant moving masses of the payload study [kg] (SPEC 14: 0.5-2x nominal)
 PAYLOAD_MASSES_KG: tuple[float, ...] = (0.5, 0.75, 1.0, 1.5, 2.0)
-#: the tuning rule's bound on MSSE [mm] and its RMSE tie width [mm] (docs/baselines.md)
-MSSE_MAX_MM = 2.0
+#: the tuning rule's bound on MSSE [mm] (the issue's 2 mm acceptance bound less a 0.5 mm margin)
+#: and its RMSE tie width [mm] (docs/baselines.md)
+MSSE_MAX_MM = 1.5
 RMSE_TIE_MM = 0.2
 _PREFIX = "payload_"
 

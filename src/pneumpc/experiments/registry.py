@@ -121,10 +121,14 @@ _TABLE += [
 #: studies/tune-*.toml with one rule for all four (docs/baselines.md); every other
 #: field keeps its SMCConfig / PIDConfig default
 BASELINE_GAINS: dict[str, dict[str, object]] = {
-    "DPC-SMC": dict(lam=25.0, boundary_out=0.04, rest_samples=12, strong_above=0.5),
-    "VC-SMC": dict(lam=15.0, boundary_out=0.06, rest_samples=20, strong_above=3.0),
-    "DPC-PID": dict(Kp=60.0, Kd=3.0, pwm_period_s=0.05),
-    "VC-PID": dict(Kp=60.0, Kd=3.0, pwm_period_s=0.05),
+    # studies/tune-dpc-smc.toml: 1080 runs, 148 feasible
+    "DPC-SMC": dict(lam=20.0, boundary_out=0.03, rest_samples=8, strong_above=0.5),
+    # studies/tune-vc-smc.toml: 1080 runs, 65 feasible
+    "VC-SMC": dict(lam=60.0, boundary_out=0.35, rest_samples=4, strong_above=2.0),
+    # studies/tune-dpc-pid.toml: 1512 runs, 393 feasible
+    "DPC-PID": dict(Kp=300.0, Kd=10.0, Ki=20.0, pwm_period_s=0.02, exhaust_above_Pa=130e3),
+    # studies/tune-vc-pid.toml: 1512 runs, 93 feasible
+    "VC-PID": dict(Kp=100.0, Kd=0.0, Ki=20.0, pwm_period_s=0.03, exhaust_above_Pa=130e3),
 }
 #: baseline name -> (circuit, kind)
 BASELINES: dict[str, tuple[str, str]] = {
