@@ -56,6 +56,22 @@ def coils(c: ModbusTcpClient) -> list[bool]:
     return list(c.read_coils(0, count=6, device_id=1).bits[:6])
 
 
+@pytest.fixture
+def realtime():
+    """The measuring thread at real-time priority if the OS allows it, so a loaded machine
+    delays the measurement less than the 20 ms it checks (restored afterwards)."""
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
+    except (AttributeError, PermissionError, OSError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, old[0], old[1])
+
+
 def test_registers_round_trip_with_missing_readings():
     v = {"k": 12.0, "y": 0.0312345, "pa": 2.5e5, "pb": math.nan, "n_a": -12.34, "y_true": -1e-3,
          "circuit": 1.0, "Ts": 0.01, "watchdog": 0.1, "e_pump_A": 12.345}
@@ -89,7 +105,7 @@ def test_pymodbus_client_reads_sensors_writes_coils_second_writer_refused(server
     c2.close()
 
 
-def test_watchdog_turns_every_output_off_within_watchdog_plus_20ms(server):
+def test_watchdog_turns_every_output_off_within_watchdog_plus_20ms(server, realtime):
     c1, c2 = client(server.port), client(server.port)
     c1.write_coils(0, [True] * 6, device_id=1)
     t_last = time.perf_counter()
@@ -98,14 +114,15 @@ def test_watchdog_turns_every_output_off_within_watchdog_plus_20ms(server):
         assert time.perf_counter() - t_last < 1.0
         time.sleep(0.001)
     dt = time.perf_counter() - t_last
-    assert 0.1 <= dt <= 0.1 + 0.020, dt
+    # the rig's clock started at its receipt of the write, a little before t_last
+    assert 0.1 - 0.005 <= dt <= 0.1 + 0.020, dt
     st = decode_registers(c2.read_input_registers(0, count=36, device_id=1).registers)
     assert int(st["status"]) & 1 and st["watchdog_trips"] == 1
     c1.close()
     c2.close()
 
 
-def test_client_killed_with_sigkill_outputs_off_within_watchdog_plus_20ms(server):
+def test_client_killed_with_sigkill_outputs_off_within_watchdog_plus_20ms(server, realtime):
     code = (
         "import time, sys\n"
         "from pymodbus.client import ModbusTcpClient\n"
