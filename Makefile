@@ -36,7 +36,7 @@ STUDY_OUT ?= results-studies
 FRONT_TRIALS ?= 80
 STUDY_RUNS := study-payload study-mismatch-friction study-mismatch-rod-leak \
               study-mismatch-valve study-mismatch-pump study-duty-cycle study-duty-cycle-noleak \
-              study-seeds
+              study-seeds study-duty-cycle-thermal
 STUDY_FRONTS := study-front-dpc-nm3 study-front-dpc-nm5 study-front-vc-nm3
 .PHONY: studies study-mismatch study-fronts study-figures $(STUDY_RUNS) $(STUDY_FRONTS)
 studies: $(STUDY_RUNS) $(STUDY_FRONTS)

@@ -225,11 +225,12 @@ def _by_cycle(res_dir: Path, row: pd.Series) -> list[float]:
     return list(_metrics(res_dir, row).get("energy_by_cycle_J") or [])
 
 
-def _duty_table(res: Path, df: pd.DataFrame, dpc: str, vc: str, idles: list, c_refill: float) -> None:
+def _duty_table(res: Path, folder: str, df: pd.DataFrame, dpc: str, vc: str, idles: list,
+                c_refill: float) -> None:
     """Per idle time: both circuits' energy after the last cycle and what VC's is made of."""
-    d = res / "duty-cycle"
+    d = res / folder
     tight = res / "duty-cycle-noleak" / "results.parquet"
-    tdf = pd.read_parquet(tight) if tight.exists() else None
+    tdf = pd.read_parquet(tight) if tight.exists() and folder == "duty-cycle" else None
     print("| idle s | DPC E J | VC E J | VC pump / valve J (tracking) | VC tank deficit kPa | "
           "VC E + deficit J | VC E, tight tank J | saving | saving, deficit counted | "
           "RMSE DPC / VC mm | stalled DPC / VC | VC refills |")
@@ -254,11 +255,12 @@ def _duty_table(res: Path, df: pd.DataFrame, dpc: str, vc: str, idles: list, c_r
     print()
 
 
-def duty_cycle(res: Path, out: Path) -> None:
-    d = res / "duty-cycle"
+def duty_cycle(res: Path, out: Path, folder: str = "duty-cycle",
+               what: str = "leaking VC tank, 2e-12 m^3/(s Pa)") -> None:
+    d = res / folder
     f = d / "results.parquet"
     if not f.exists():
-        return _note(f"skip duty-cycle: {f} missing")
+        return _note(f"skip {folder}: {f} missing")
     df = pd.read_parquet(f)
     idles = sorted(df["idle_s"].unique())
     pairs = [p for p in DUTY_PAIRS if {p[1], p[2]} <= set(df["experiment"])]
@@ -275,7 +277,7 @@ def duty_cycle(res: Path, out: Path) -> None:
         how = "no replenishment in the study: pre-charge energy / 98.7 kPa (a lower bound)"
     refill_note = f"Refill cost: {c_refill:.2f} J/kPa ({how}).\n"
     fig, axes = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 3.6), squeeze=False)
-    print("\n### duty cycle: saving 1 - E_DPC/E_VC after N cycles (VC pre-charge included)\n")
+    print(f"\n### {folder}: saving 1 - E_DPC/E_VC after N cycles (VC pre-charge included)\n")
     print(refill_note)
     for j, (label, dpc, vc) in enumerate(pairs):
         grid = []
@@ -306,10 +308,9 @@ def duty_cycle(res: Path, out: Path) -> None:
         for a, idle in enumerate(idles):
             print(f"| {idle:g} | " + " | ".join(f"{z[a, c]:.1f} %" for c in range(n)) + " |")
         print()
-        _duty_table(res, df, dpc, vc, idles, c_refill)
-    fig.suptitle("Duty cycle: DPC saving over VC (leaking VC tank, 2e-12 m^3/(s Pa))",
-                 fontsize=9)
-    _save(fig, out / "duty-cycle.png")
+        _duty_table(res, folder, df, dpc, vc, idles, c_refill)
+    fig.suptitle(f"Duty cycle: DPC saving over VC ({what})", fontsize=9)
+    _save(fig, out / f"{folder}.png")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -323,6 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     mismatch(a.results, a.out)
     fronts(a.results, a.out)
     duty_cycle(a.results, a.out)
+    duty_cycle(a.results, a.out, "duty-cycle-thermal", "thermal plant: the tank leaks and cools")
     return 0
 
 

@@ -22,7 +22,8 @@ ROOT = Path(__file__).resolve().parents[2]
 STUDIES = ROOT / "studies"
 RUNS = {"payload": 28, "mismatch-friction": 20, "mismatch-rod-leak": 16, "mismatch-valve": 20,
         "mismatch-pump": 20, "duty-cycle": 20, "duty-cycle-noleak": 10,
-        "seeds": 32}
+        "seeds": 32,
+        "duty-cycle-thermal": 20}
 TUNES = ("front-dpc-nm3", "front-dpc-nm5", "front-vc-nm3")
 SETTINGS = ("PTest5", "VTest6", "PTest5-Nm5", "VTest6-Nm5")
 
