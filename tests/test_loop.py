@@ -173,8 +173,8 @@ def test_loop_with_detector_commands_m1_on_a_stuck_sensor():
     loop.start()
     cmds: list[Command] = []
     for k in range(80):   # y freezes at 4 mm from k = 30 while pa keeps rising (~135 N sweep)
-        m = Measurement(k * 0.01, 4e-3 if k >= 30 else k * 1e-4, 1.2e5 + 1e4 * k, 1.1e5,
-                        math.nan, 0.0, 0.0)
+        m = Measurement(k * 0.01, 4e-3 if k >= 30 else k * 1e-4, 1.2e5 + 1e4 * k, 1.1e5 + 7.0 * k,
+                        math.nan, 0.0, 0.0)   # live pressures; only the encoder freezes
         cmds.append(loop.decide(m))
     assert all(c.fallback == "" for c in cmds[:55])
     assert cmds[-1].fallback.startswith("stuck sensor: y frozen")
