@@ -202,3 +202,20 @@ def test_bounds(dpc_log, tmp_path):
     dpc_log.to_parquet(path)
     assert _exit(["identify", "twin", str(path), "--circuit", "DPC", "--fit", "params.geometry.M",
                   "--bounds", "params.geometry.M=1", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_rig_run_log(tmp_path):
+    """A `pneumpc rig run --io sim` log (the rig loop's columns on top of COLUMNS) calibrates too."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("pymodbus")
+    run = tmp_path / "rig"
+    sets = [a for k, v in HIDDEN.items() for a in ("--set", f"{k}={v}")]
+    cli = "import sys; from pneumpc.cli import main; main(sys.argv[1:])"
+    out = subprocess.run([sys.executable, "-c", cli, "rig", "run", "PTest5-Nm5", "--io", "sim",
+                          "--out", str(run), "--duration", "2"] + sets,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    fit = fit_twin(run / "timeseries.parquet", "DPC", KEYS)
+    _check_recovered(fit, 0.05)
