@@ -85,9 +85,11 @@ def test_editing_an_inlined_kernel_recompiles(tmp_path):
 def test_hashed_files_cover_the_kernels():
     files = _numba_cache.hashed_files()
     for rel in ("models/valve.py", "models/cylinder.py", "models/inline.py", "plant/_kernel.py",
-                "control/predict_nb.py", "modes.py"):
+                "control/predict_nb.py", "modes.py",
+                "control/layout.py", "params.py"):  # imported by kernel files: their constants
         assert rel in files
-    assert "cli/run.py" not in files  # a CLI edit does not recompile the kernels
+    # editing the command line or a pure-Python controller does not recompile the kernels
+    assert "cli/run.py" not in files and "control/dvmpc.py" not in files
     assert len(_numba_cache.source_hash()) == 20
 
 

@@ -11,8 +11,10 @@ in ``models/`` could run stale, silently.
 
 Here pneumpc's functions get a cache locator whose *source stamp* is numba's
 stamp of the function's own file **plus a hash of every pneumpc source file
-that imports numba** (those are the only places a compiled function can call
-into) and of ``modes.py`` (mode tables read as compile-time constants). Any
+that compiles functions with numba** (the only places a compiled function
+can call into), of ``modes.py``, and of every pneumpc module those import at module
+level, transitively (their globals are compile-time constants, e.g. the
+state layout of ``control/layout.py``; :func:`hashed_files`). Any
 edit to any kernel therefore invalidates every pneumpc cache entry, and the
 next call recompiles and rewrites it; unchanged sources load from the cache
 exactly as before. The locator is otherwise numba's own (the in-tree
@@ -22,8 +24,8 @@ workers) use numba's own atomic index writes; processes that run the same
 sources agree on the stamp, so they share one entry. Functions outside
 pneumpc are not affected (the locator declines them).
 
-Cost: the hash reads the ~25 numba-using source files once per process, when
-the first pneumpc kernel is decorated (a few ms; nothing at ``import
+Cost: finding and hashing those ~20 files reads the package's sources once
+per process, when the first pneumpc kernel is decorated (~10 ms; nothing at ``import
 pneumpc``). :func:`install` is called from ``pneumpc/__init__.py``; it hooks
 into numba only once numba is imported (it does not import numba itself). A
 user-set ``NUMBA_CACHE_LOCATOR_CLASSES`` replaces numba's locator list and so
@@ -36,6 +38,7 @@ import hashlib
 import importlib.abc
 import importlib.util
 import os
+import re
 import sys
 from typing import Any
 
@@ -47,28 +50,78 @@ _EXTRA = ("modes.py",)
 _HASH: str | None = None
 
 
-def _uses_numba(data: bytes) -> bool:
-    return b"import numba" in data or b"from numba" in data
+#: module-level ``from pneumpc.x import a, b`` / ``import pneumpc.x`` (names may be parenthesised)
+_FROM = re.compile(rb"^from[ \t]+pneumpc((?:\.\w+)*)[ \t]+import[ \t]+(\([^)]*\)|[^\n]*)", re.M)
+_IMPORT = re.compile(rb"^import[ \t]+pneumpc((?:\.\w+)+)", re.M)
+
+
+def _defines_kernels(data: bytes) -> bool:
+    """Source that compiles functions with numba (njit/jit/vectorize decorators)."""
+    return (b"import numba" in data or b"from numba" in data) and (
+        b"njit" in data or b"jit(" in data or b"vectorize" in data or b"cfunc" in data)
+
+
+def _module_file(parts: list[str]) -> str | None:
+    """Package-relative file of module ``pneumpc.<parts>`` (a package's ``__init__`` re-exports
+    only, and is not followed)."""
+    rel = "/".join(parts) + ".py"
+    return rel if parts and os.path.isfile(os.path.join(_PKG, rel)) else None
+
+
+def _dependencies(data: bytes) -> set[str]:
+    """Files of the pneumpc modules a source imports at module level."""
+    deps = set()
+    for m in _IMPORT.finditer(data):
+        f = _module_file(m.group(1).decode().strip(".").split("."))
+        if f:
+            deps.add(f)
+    for m in _FROM.finditer(data):
+        parts = [p for p in m.group(1).decode().split(".") if p]
+        f = _module_file(parts)
+        if f:
+            deps.add(f)
+        for name in re.findall(rb"\w+", m.group(2)):  # submodules: from pneumpc.models import pump
+            g = _module_file(parts + [name.decode()])
+            if g:
+                deps.add(g)
+    return deps
 
 
 def hashed_files() -> list[str]:
-    """Package-relative paths of the sources whose content keys the cache."""
-    out = []
+    """Package-relative paths of the sources whose content keys the cache.
+
+    Every file that compiles functions with numba, ``modes.py``, and,
+    transitively, every pneumpc module those import at module level (their
+    globals are compile-time constants of the kernels, e.g. the state layout
+    of ``control/layout.py``); package ``__init__`` files only re-export and
+    are not followed.
+    """
+    todo = list(_EXTRA)
     for root, dirs, files in os.walk(_PKG):
         dirs[:] = sorted(d for d in dirs if d != "__pycache__" and not d.startswith("."))
         for name in sorted(files):
             if not name.endswith(".py"):
                 continue
             path = os.path.join(root, name)
-            rel = os.path.relpath(path, _PKG).replace(os.sep, "/")
             try:
                 with open(path, "rb") as fh:
                     data = fh.read()
             except OSError:  # pragma: no cover - a file removed while walking
                 continue
-            if rel in _EXTRA or _uses_numba(data):
-                out.append(rel)
-    return out
+            if _defines_kernels(data):
+                todo.append(os.path.relpath(path, _PKG).replace(os.sep, "/"))
+    seen: set[str] = set()
+    while todo:
+        rel = todo.pop()
+        if rel in seen:
+            continue
+        seen.add(rel)
+        try:
+            with open(os.path.join(_PKG, rel), "rb") as fh:
+                todo.extend(_dependencies(fh.read()) - seen)
+        except OSError:  # pragma: no cover
+            continue
+    return sorted(seen)
 
 
 def source_hash() -> str:
