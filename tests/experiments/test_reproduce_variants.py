@@ -54,8 +54,10 @@ def test_reproduce_reports_the_literal_reading_and_params(tmp_path):
     text = p.read_text()
     assert "\nM = 1.0\n" in text
     p.write_text(text.replace("\nM = 1.0\n", "\nM = 1.25\n"))
-    s = reproduce(tmp_path / "out", names=["PTest5"], jobs=1, progress=False, params_file=p)
-    assert set(s.ran) == {"PTest5", "PTest5@literal"}
+    s = reproduce(tmp_path / "out", quick=True, progress=False, params_file=p)
+    assert {"PTest5", "PTest5@literal", "VTest6", "VTest6@literal"} <= set(s.ran)
+    # --only runs just what it names
+    assert [c.name for c in reproduce_configs(names=["PTest5"])] == ["PTest5"]
     lit = json.loads((tmp_path / "out" / "PTest5@literal" / "metrics.json").read_text())
     main_m = json.loads((tmp_path / "out" / "PTest5" / "metrics.json").read_text())
     assert lit["stalled"] is True and main_m["stalled"] is False

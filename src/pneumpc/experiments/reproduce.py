@@ -104,7 +104,7 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
         return cfg
 
     out = [make(n, variant) for n in chosen]
-    if out and out[0].variant != "literal":
+    if not names and out and out[0].variant != "literal":
         for cfg in list(out):
             if cfg.name in PUBLISHED:
                 out.append(dataclasses.replace(make(cfg.name, "literal"), name=literal_name(cfg.name)))
