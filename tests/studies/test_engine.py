@@ -217,3 +217,33 @@ def test_tune_resumes_to_the_total(tmp_path):
     alone = run_experiment(cfg, tmp_path / "alone", figures=False).metrics
     assert row["rmse_mm"] == alone["rmse_mm"]
     assert row["energy_system_J"] == alone["energy_J"]["system"]
+
+
+def test_sigterm_stops_cleanly_and_keeps_what_finished(tmp_path):
+    """Ctrl-C / SIGTERM: exit 130, the finished runs in the table, study.json says so."""
+    _write(tmp_path / "s.toml", """
+        experiment = "PTest5"
+        [set]
+        n_patterns = 4
+        [grid]
+        "plant.mass_scale" = [0.8, 0.85, 0.9, 0.95, 1.0, 1.05, 1.1, 1.15]
+    """)
+    out = tmp_path / "out"
+    p = subprocess.Popen([str(BIN / "pneumpc"), "study", "run", str(tmp_path / "s.toml"), "--out",
+                          str(out), "--workers", "1", "--quiet"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None:
+        if (out / "runs").exists() and len(list((out / "runs").glob("*/metrics.json"))) >= 2:
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    os.killpg(p.pid, signal.SIGKILL) if p.poll() is None else None
+    assert p.returncode == 130, err
+    assert "interrupted" in err
+    study = json.loads((out / "study.json").read_text())
+    df = pd.read_parquet(out / "results.parquet")
+    done = int((df["status"] == "complete").sum())
+    assert study["status"] == "interrupted" and study["new_runs"] == done >= 2
+    assert study["missing"] == 8 - done > 0

@@ -120,8 +120,11 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
 
     last_write = [time.perf_counter()]
 
+    finished = [0]
+
     def on_result(j: int, row: dict[str, Any]) -> None:
         rows[todo[j]] = row
+        finished[0] += 1
         if time.perf_counter() - last_write[0] > 10.0:  # keep the table on disk as it grows
             fill_duplicates()
             write_table(_table(points, rows, fps, out), out / "results.parquet")
@@ -159,7 +162,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         write_table(table, out / "results.parquet")
         front = table[pareto_mask(table, ["energy_system_J", "rmse_mm"])]
         front.to_csv(out / "pareto.csv", index=False)
-        summary["new_runs"] = stats.completed if stats else 0
+        summary["new_runs"] = finished[0]     # also right when interrupted mid-way
         summary["failed"] = int((table["status"] == "failed").sum())
         summary["missing"] = int((table["status"] == "missing").sum())
         summary["compute_wall_s"] = stats.compute_wall_s if stats else 0.0
