@@ -1,6 +1,6 @@
 """DVMPC solver benchmark (issue #4): ``python benchmarks/bench_controllers.py [--quick] [--json]``.
 
-Same as ``pneumpc bench``; the logic lives in :mod:`pneumpc.control.bench`.
+Same as ``pneumpc bench``; the logic lives in :mod:`pneumpc.experiments.bench`.
 """
 
 from __future__ import annotations

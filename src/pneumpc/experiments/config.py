@@ -445,7 +445,7 @@ def config_to_toml(cfg: ExperimentConfig) -> str:
 
 
 #: package parts that do not shape a run's result (presentation, orchestration)
-_NOT_RESULT_SHAPING = ("cli/", "studies/", "experiments/report.py", "experiments/figures.py",
+_NOT_RESULT_SHAPING = ("cli/", "studies/", "ident/", "experiments/report.py", "experiments/figures.py",
                        "experiments/comparison.py")
 
 
