@@ -158,7 +158,8 @@ def plot_payload(rows: pd.DataFrame) -> Any:
         ax[0, j].set_ylabel("RMSE [mm]")
         ax[1, j].set_ylabel("system energy [J]")
         ax[1, j].set_xlabel("plant moving mass M [kg]")
-        ax[0, j].legend(fontsize=8, loc="best")
+        if ax[0, j].get_legend_handles_labels()[0]:  # a circuit with no runs has no legend
+            ax[0, j].legend(fontsize=8, loc="best")
     return fig
 
 
