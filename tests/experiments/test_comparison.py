@@ -181,3 +181,13 @@ def test_every_compared_name_is_registered():
         for _, n in comp:
             assert get_experiment(n).name == n
     assert math.isclose(PAYLOAD_MASSES_KG[2], 1.0)
+
+
+def test_no_comparison_section_without_a_baseline(tmp_path):
+    """``reproduce --quick`` runs PTest5 and VTest6 only: no section, no claim about baselines."""
+    from pneumpc.experiments.report import Doc
+
+    _fake_run(tmp_path, "PTest5", "DPC", 5.0, 60.0)
+    doc, tables = Doc(), []
+    add_comparison_section(doc, tmp_path, tables, tmp_path)
+    assert doc.blocks == [] and tables == []

@@ -163,6 +163,12 @@ def plot_payload(rows: pd.DataFrame) -> Any:
     return fig
 
 
+def _is_baseline(name: str) -> bool:
+    from pneumpc.experiments.registry import BASELINES
+
+    return name in BASELINES
+
+
 def _finding_lines(runs: dict[str, dict]) -> list[str]:
     """Where each DVMPC setting loses to a baseline, metric by metric, from the numbers."""
     lines = []
@@ -175,8 +181,10 @@ def _finding_lines(runs: dict[str, dict]) -> list[str]:
         return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
     for circuit, comp in COMPARED.items():
-        dv = [(lab, n) for lab, n in comp if not n.endswith(("SMC", "PID"))]
-        bl = [(lab, n) for lab, n in comp if n.endswith(("SMC", "PID"))]
+        dv = [(lab, n) for lab, n in comp if not _is_baseline(n)]
+        bl = [(lab, n) for lab, n in comp if _is_baseline(n)]
+        if not any(n in runs for _, n in bl):
+            continue
         for dlab, dn in dv:
             if dn not in runs:
                 continue
@@ -212,7 +220,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     Reads the compared runs ``out_dir/NAME`` and the payload runs
     ``out_dir/payload_NAME_M<kg>``; adds its tables to ``tables`` (written
     as CSV by the report) and its figure to ``figs_dir``. Nothing is added
-    if none of the compared runs is present.
+    unless a baseline run is present (``--quick`` runs none).
     """
     from pneumpc.experiments.figures import save_figure
     from pneumpc.experiments.report import Table, load_run
@@ -223,8 +231,8 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
         r = load_run(out_dir, n)
         if r is not None and r["metrics"] is not None:
             runs[n] = r
-    if not runs:
-        return
+    if not any(_is_baseline(n) for n in runs):
+        return  # e.g. --quick: DVMPC alone is no comparison
     doc.h(2, "Controller comparison (SPEC 14)")
     first = next(iter(runs.values()))["metrics"]
     variant = first.get("config", {}).get("variant", "?")
