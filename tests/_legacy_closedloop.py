@@ -9,7 +9,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from pneumpc.closedloop import COLUMNS, ClosedLoopResult, _INT_COLS
+from pneumpc.closedloop import ClosedLoopResult
+
+# the columns of 0.1.0 (later versions add columns; the comparison covers these)
+COLUMNS: tuple[str, ...] = (
+    "t_s", "yd_m", "y_m", "y_true_m", "v_true_m_s", "pa_Pa", "pb_Pa", "pt_Pa",
+    "n_a_rpm", "n_b_rpm", "mode", "pump_on", "e_pump_J", "e_valve_J", "e_system_J",
+    "solve_ms", "fallback",
+)
+_INT_COLS = ("mode", "pump_on")
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 
 def _setpoint_fn(setpoint: Any, Ts: float) -> Callable[[np.ndarray], np.ndarray]:

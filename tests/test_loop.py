@@ -38,7 +38,12 @@ def test_simulate_closed_loop_is_bit_identical_to_the_legacy_loop(name, sets):
         results.append(sim(plant, ctrl, sp, n_steps=60 if name == "PTest2" else cfg.n_steps,
                            supervisor=sup, **kw))
     old, new = results
-    assert set(old.data) == set(new.data)
+    assert set(old.data) <= set(new.data)
+    # no time budget: every solve is proven optimal, gap 0 (NaN where nothing was solved)
+    solved = new.data["fallback"] == ""
+    assert np.all(new.data["proven_optimal"][solved] == 1.0)
+    assert np.all(new.data["solve_gap"][solved] == 0.0)
+    assert np.all(np.isnan(new.data["proven_optimal"][~solved]))
     for c in old.data:
         if c == "solve_ms":          # wall time, not a result
             assert np.isnan(old.data[c]).sum() == np.isnan(new.data[c]).sum()

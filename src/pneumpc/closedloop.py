@@ -26,7 +26,7 @@ __all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS", "check_pairing
 COLUMNS: tuple[str, ...] = (
     "t_s", "yd_m", "y_m", "y_true_m", "v_true_m_s", "pa_Pa", "pb_Pa", "pt_Pa",
     "n_a_rpm", "n_b_rpm", "mode", "pump_on", "e_pump_J", "e_valve_J", "e_system_J",
-    "solve_ms", "fallback",
+    "solve_ms", "fallback", "proven_optimal", "solve_gap",
 )
 _INT_COLS = ("mode", "pump_on")
 
@@ -224,6 +224,7 @@ def simulate_closed_loop(
             "e_system_J": e["system"] - e0["system"],
             "solve_ms": float(getattr(info, "solve_ms", math.nan)),
             "fallback": str(getattr(info, "fallback", "")),
+            **solve_flags(info),
         }
         for c in COLUMNS:
             cols[c].append(row[c])
@@ -244,6 +245,15 @@ def simulate_closed_loop(
         energy_J={k: e_end[k] - e0[k] for k in e_end},
         config=result_config(controller, circuit, n_steps, Ts, t_offset),
     )
+
+
+def solve_flags(info: Any) -> dict[str, float]:
+    """``proven_optimal`` (1/0) and ``solve_gap`` of a sample (SPEC 13 time budget); NaN when
+    nothing was solved (a fallback, or a controller that does not search)."""
+    if info is None or getattr(info, "fallback", "") or not hasattr(info, "proven_optimal"):
+        return {"proven_optimal": math.nan, "solve_gap": math.nan}
+    return {"proven_optimal": 1.0 if info.proven_optimal else 0.0,
+            "solve_gap": float(getattr(info, "gap", 0.0))}
 
 
 def check_pairing(controller: Any, circuit: str, Ts: float) -> None:

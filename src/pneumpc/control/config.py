@@ -57,6 +57,12 @@ class DVMPCConfig:
     delay : int or None
         Delay steps ``d`` predicted with committed modes [samples]; None
         takes ``d_sw + d_hw`` from the parameters (SPEC 5.1).
+    time_budget_ms : float or None
+        Deadline-bounded solving (SPEC 13): the branch and bound stops at
+        this budget per solve [ms] (a node budget calibrated at warm-up) and
+        returns the best sequence found, never worse than the shifted
+        previous plan; each solve records ``proven_optimal`` and its gap.
+        None (default): exact, results as without it. Needs ``solver = "bnb"``.
     sensor_lag_compensation : bool
         Not in the source (default False, SPEC 5.2 as published): start the
         prediction from pressures with the sensors' first-order RC filter
@@ -106,6 +112,8 @@ class DVMPCConfig:
     solver: str = "bnb"
     delay: int | None = None
     sensor_lag_compensation: bool = False
+    #: deadline-bounded solving (SPEC 13): branch-and-bound budget per solve [ms]; None = exact
+    time_budget_ms: float | None = None
     pump_model: str = "arx"
     pump_tau_s: float = 0.05
     pump_delay: int = 1
@@ -160,6 +168,18 @@ class DVMPCConfig:
             )
         if isinstance(self.sensor_lag_compensation, np.bool_):
             object.__setattr__(self, "sensor_lag_compensation", bool(self.sensor_lag_compensation))
+        tb = self.time_budget_ms
+        if tb is not None:
+            if (isinstance(tb, (bool, np.bool_)) or not isinstance(tb, numbers.Real)
+                    or not math.isfinite(tb) or not 0.05 <= tb <= 1000.0):
+                raise PneumpcConfigError(
+                    f"time_budget_ms = {tb!r} must be None (exact) or a solve budget in "
+                    f"milliseconds within [0.05, 1000] (SPEC 13)")
+            if self.solver != "bnb":
+                raise PneumpcConfigError(
+                    f"time_budget_ms bounds the branch and bound; it needs solver = 'bnb', "
+                    f"not {self.solver!r}")
+            object.__setattr__(self, "time_budget_ms", float(tb))
         if not isinstance(self.sensor_lag_compensation, bool):
             raise PneumpcConfigError(
                 f"sensor_lag_compensation = {self.sensor_lag_compensation!r} must be True or False")

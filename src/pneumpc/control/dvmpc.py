@@ -56,6 +56,12 @@ class SolveInfo:
         Why M1 was commanded instead of the optimum; "" if not.
     solver : str
         Solver name.
+    proven_optimal : bool
+        The search finished: ``sequence`` is the optimum (always, unless
+        ``controller.time_budget_ms`` stopped it, SPEC 13).
+    gap : float
+        ``cost`` minus the least bound of what the search left unexplored
+        (0 when proven) [cost units].
     """
 
     mode: int = 1
@@ -66,6 +72,8 @@ class SolveInfo:
     nodes: int = 0
     fallback: str = ""
     solver: str = ""
+    proven_optimal: bool = True
+    gap: float = 0.0
 
 
 class DVMPCController:
@@ -180,6 +188,7 @@ class DVMPCController:
             reason = "setpoint window has non-finite values"
         x0 = None
         solve_ms, nodes, cost = 0.0, 0, math.nan
+        proven, bound = True, math.nan
         seq = np.zeros(self.config.Nm, dtype=np.int64)
         if not reason:
             x0 = self._state(meas, sp)
@@ -197,6 +206,8 @@ class DVMPCController:
             res = self.solver.solve(prob)
             solve_ms = (time.perf_counter() - ts) * 1e3
             nodes, cost = res.nodes, res.cost
+            proven = bool(getattr(self.solver, "last_proven", True))
+            bound = float(getattr(self.solver, "last_bound", cost))
             if math.isfinite(res.cost):
                 seq = res.seq
             else:
@@ -208,7 +219,8 @@ class DVMPCController:
             sequence=tuple(int(s) + 1 for s in seq) if not reason else (1,) * self.config.Nm,
             cost=float(cost) if not reason else math.nan,
             solve_ms=solve_ms, step_ms=(time.perf_counter() - t0) * 1e3, nodes=int(nodes),
-            fallback=reason, solver=self.config.solver,
+            fallback=reason, solver=self.config.solver, proven_optimal=proven,
+            gap=float(cost - bound) if (not reason and not proven) else 0.0,
         )
         return mode_idx + 1
 
@@ -241,8 +253,33 @@ class DVMPCController:
                            pa=1.5e5, pb=1.5e5, pt=1.8e5 if self._circuit_code == L.VC else math.nan,
                            n_a=0.0, n_b=0.0)
         self.step(meas, np.full(self.window_length, meas.y + 0.01), pump_on=True)
+        if self.config.time_budget_ms is not None:
+            self._calibrate_budget(meas)
         (self._cmd, self._pump, self._y_prev, self._na, self._nb, self._acc_prev, self._coil,
          self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev, self._y_gap) = saved
+
+    def _calibrate_budget(self, meas: Measurement) -> None:
+        """Node budget of ``controller.time_budget_ms`` (SPEC 13).
+
+        Numba code cannot read a clock, so the budget is a number of moves
+        predicted: the time per move is measured here on full searches of a
+        few set-point steps (median over solves of >= 100 moves), and the
+        budget is 80 % of ``time_budget_ms`` at that rate. Fixed for the run,
+        so a run is reproducible for a given budget (``node_budget``).
+        """
+        solver = self.solver
+        solver.max_nodes = 0
+        per: list[float] = []
+        for rep in range(3):
+            for dy in (0.01, 0.03, -0.02, 0.0, 0.05):
+                self.step(meas, np.full(self.window_length, meas.y + dy), pump_on=True)
+                ls = self.last_solve
+                if ls.nodes >= 100 and ls.solve_ms > 0:
+                    per.append(ls.solve_ms / ls.nodes)
+        ms_per_node = float(np.median(per)) if per else 1e-3
+        self.ns_per_node = ms_per_node * 1e6
+        self.node_budget = max(5 * self.config.Nm, int(0.8 * self.config.time_budget_ms / ms_per_node))
+        solver.max_nodes = self.node_budget
 
     # ------------------------------------------------------------ internals
     def _abs_weights(self, i: np.ndarray, Np: int) -> np.ndarray:

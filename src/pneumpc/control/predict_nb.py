@@ -306,7 +306,7 @@ def _dominates(a, b):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def bnb_solve_nb(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit, mp, tab,
-                 incumbents, best_seq):  # pragma: no cover - compiled
+                 incumbents, best_seq, max_nodes, info):  # pragma: no cover - compiled
     """Exact DVMPC solve by depth-first branch and bound over the move tree.
 
     Shared prefixes are predicted once: a node holds the state after its
@@ -326,6 +326,15 @@ def bnb_solve_nb(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit,
     Returns ``(cost, nodes)``; ``best_seq`` (``nm`` ints) receives the
     optimum. ``nodes`` counts moves predicted (Ndelta steps each), including
     the incumbent rollouts.
+
+    ``max_nodes > 0`` bounds the search (``controller.time_budget_ms``, SPEC
+    13): it stops before expanding a node that would pass the budget and
+    returns the best sequence found -- never worse than the incumbents, which
+    are rolled out first. ``info`` (2 floats) receives ``[proven, lower
+    bound]``: 1 if the search finished (the result is the optimum), and the
+    least bound of every subtree left unexplored (the cost itself if
+    proven), so ``cost - bound`` is the optimality gap. ``max_nodes <= 0``:
+    unbounded, the search and its result are exactly as without a budget.
     """
     d = committed.size
     np_ = nm * ndelta
@@ -368,8 +377,12 @@ def bnb_solve_nb(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit,
     b = np.empty(X_SIZE)
     depth = 0
     expand = True
+    stopped = False
     while depth >= 0:
         if expand:
+            if max_nodes > 0 and nodes + 5 > max_nodes:
+                stopped = True           # the budget: this node stays unexplored
+                break
             # predict the 5 children of the node at this depth
             parent_cost = 0.0
             if depth > 0:
@@ -449,4 +462,15 @@ def bnb_solve_nb(x0, committed, committed_sp, nm, ndelta, yd, wabs, wE, circuit,
             continue
         depth += 1
         expand = True
+    info[0] = 0.0 if stopped else 1.0
+    info[1] = best
+    if stopped:
+        # least bound of what is left: the node being expanded, the siblings not yet visited
+        lb = 0.0 if depth == 0 else cb[depth - 1, prefix[depth - 1]]
+        for dd in range(depth):
+            for q in range(ptr[dd] + 1, 5):
+                mo_ = order[dd, q]
+                if not dom[dd, mo_] and cb[dd, mo_] < lb:
+                    lb = cb[dd, mo_]
+        info[1] = min(lb, best)
     return best, nodes

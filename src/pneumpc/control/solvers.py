@@ -138,11 +138,17 @@ class BnBSolver(Solver):
     name = "bnb"
     max_nm = BNB_MAX_NM
 
+    #: node budget of a deadline-bounded search (0: exact; set by the controller, SPEC 13)
+    max_nodes: int = 0
+
     def solve(self, prob: HorizonProblem) -> SolverResult:
         seq = np.zeros(prob.nm, dtype=np.int64)
+        info = np.zeros(2)
         cost, nodes = bnb_solve_nb(prob.x0, prob.committed, prob.committed_sp, prob.nm, prob.ndelta, prob.yd,
                                    prob.wabs, prob.wE, prob.circuit, self.mp, MODE_TABLE,
-                                   prob.incumbents, seq)
+                                   prob.incumbents, seq, int(self.max_nodes), info)
+        self.last_proven = bool(info[0] == 1.0)
+        self.last_bound = float(info[1])
         return SolverResult(seq, float(cost), int(nodes))
 
 

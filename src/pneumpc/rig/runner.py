@@ -37,7 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pneumpc.closedloop import COLUMNS, ClosedLoopResult, check_pairing, result_config
+from pneumpc.closedloop import COLUMNS, ClosedLoopResult, check_pairing, result_config, solve_flags
 from pneumpc.errors import PneumpcInputError
 from pneumpc.loop import ControlLoop, StuckSensorDetector
 from pneumpc.rig.io import RigIOError
@@ -311,6 +311,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
             "e_system_J": (pump + valve) - (pump0 + valve0),
             "solve_ms": float(getattr(info, "solve_ms", nan)) if info is not None else nan,
             "fallback": cmd.reason,
+            **solve_flags(info),
             "period_ms": period * 1e3, "compute_ms": compute * 1e3, "io_ms": io_s * 1e3,
             "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun),
         }
