@@ -157,6 +157,12 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     finally:
         if bar is not None:
             bar.close()
+        for i in todo:  # finished on a worker but not yet reported when we stopped
+            if rows[i] is None:
+                m = read_run(out / RUNS / fps[i], fps[i])
+                if m is not None and m.get("status") == "complete":
+                    rows[i] = metric_row(m)
+                    finished[0] += 1
         fill_duplicates()
         table = _table(points, rows, fps, out)
         write_table(table, out / "results.parquet")
