@@ -72,6 +72,7 @@ __all__ = [
     "config_to_toml",
     "config_fingerprint",
     "source_fingerprint",
+    "read_toml",
     "allowed_keys",
     "CONTROLLER_KINDS",
     "controller_kind",
@@ -381,6 +382,18 @@ def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 _INFO_KEYS = ("experiment", "circuit", "description", "long", "overrides")
 
 
+def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
+    """The TOML file at ``path`` as a dict; a missing or malformed file raises
+    :class:`~pneumpc.errors.PneumpcConfigError` naming ``what`` and the path."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise PneumpcConfigError(f"{what} {str(p)!r} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise PneumpcConfigError(f"{what} {str(p)!r} is not valid TOML: {exc}") from None
+
+
 def load_config_file(cfg: ExperimentConfig, path: str | Path) -> ExperimentConfig:
     """Apply a TOML configuration file (the format :func:`config_to_toml` writes) to ``cfg``.
 
@@ -389,12 +402,7 @@ def load_config_file(cfg: ExperimentConfig, path: str | Path) -> ExperimentConfi
     override.
     """
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise PneumpcConfigError(f"config file {str(p)!r} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise PneumpcConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+    data = read_toml(p)
     exp = data.get("experiment")
     if exp is not None and str(exp).lower() != cfg.name.lower():
         raise PneumpcConfigError(

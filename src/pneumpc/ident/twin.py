@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -129,13 +128,9 @@ def _base_config(circuit: str, config: Any = None, overrides: Mapping[str, Any] 
 
     name = BASE_EXPERIMENT[circuit]
     if config is not None:
-        p = Path(config)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise PneumpcConfigError(f"config file {str(p)!r} does not exist") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise PneumpcConfigError(f"config file {str(p)!r} is not valid TOML: {exc}") from None
+        from pneumpc.experiments.config import read_toml
+
+        data = read_toml(config)
         name = str(data.get("experiment", name))
     defaults = get_experiment(name)
     if defaults.circuit != circuit:

@@ -141,13 +141,13 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
             with dask_client(workers, scheduler, prepare=warm) as client:
                 summary["workers"] = len(client.scheduler_info().get("workers", {}))
                 summary["workers_warm_s"] = warm_workers(client, [t.cfg for t in tasks])
-                cb = None
                 if progress:
                     from tqdm import tqdm
 
                     bar = tqdm(total=len(tasks), unit="run", desc="study", dynamic_ncols=True)
 
-                    def cb(done: int, total: int) -> None:
+                def cb(done: int, total: int) -> None:
+                    if bar is not None:
                         bar.update(done - bar.n)
                 stats = execute(client, tasks, on_result, cb)
         summary["status"] = "complete"

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -129,13 +128,9 @@ class TuneSpec:
 
 
 def _read(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        return tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise PneumpcConfigError(f"study file {str(p)!r} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise PneumpcConfigError(f"study file {str(p)!r} is not valid TOML: {exc}") from None
+    from pneumpc.experiments.config import read_toml
+
+    return read_toml(path, "study file")
 
 
 def _check_keys(data: Mapping[str, Any], allowed: set[str], where: str) -> None:
