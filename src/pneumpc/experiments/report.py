@@ -299,6 +299,7 @@ def _truncated_metrics(run: dict, cycles: int) -> dict[str, Any] | None:
         df, experiment=m["experiment"], circuit=m["circuit"], n_patterns=int(m["n_patterns"]),
         init_time_s=float(m.get("init_time_s") or 0.0), init_energy_J=float(m.get("init_energy_J") or 0.0),
         init_in_totals=bool(m.get("init_in_totals")), upto_cycles=cycles, rules=rules,
+        idle_s=float((m.get("config") or {}).get("idle_s", 0.0) or 0.0),
     )
 
 
