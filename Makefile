@@ -70,5 +70,15 @@ fidelity: $(STAMP)
 		$(BIN)/pneumpc study fidelity $(FIDELITY_OUT)/$$s || exit 1; \
 	done
 
+# SPEC 16 / issue 16: the twin's calibration on the published short tests (docs/fidelity.md):
+# stage 1 the motor from the source's fit table, stage 2 Optuna over the other levers;
+# resumable, writes $(CALIBRATE_OUT)/{motor.csv,trials.parquet,best.toml,ablation.csv}
+CALIBRATE_OUT ?= results-calibrate
+CALIBRATE_TRIALS ?= 90
+.PHONY: calibrate
+calibrate: $(STAMP)
+	$(BIN)/pneumpc study calibrate studies/calibrate.toml --out $(CALIBRATE_OUT) \
+		--trials $(CALIBRATE_TRIALS) --from-variant rig-0.2
+
 clean-venv:
 	rm -rf $(VENV)

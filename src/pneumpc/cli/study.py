@@ -105,3 +105,42 @@ def fidelity_cmd(study_dir: Path) -> None:
                f"{best['acceptance_checked']} acceptance facts, {best['facts_met']}/"
                f"{best['facts_checked']} facts met, {best['stalled_tests']} stalled test(s)")
     click.echo(f"tables: {study_dir / 'fidelity.csv'}, {study_dir / 'fidelity.md'}", err=True)
+
+
+@study.command("calibrate")
+@click.argument("calibration_file", type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Calibration folder (the Optuna journal in it makes it resumable).")
+@click.option("--trials", type=click.IntRange(min=1), required=True,
+              help="Total number of trials (a resumed calibration runs only the missing ones).")
+@click.option("--from-variant", "from_variant", default=None, metavar="VARIANT",
+              help="Enqueue this reading's values of the levers as trial 0 (e.g. rig-0.2).")
+@_WORKERS
+@_SCHED
+@_QUIET
+def calibrate_cmd(calibration_file: Path, out: Path, trials: int, from_variant: str | None,
+                  workers: int | None, scheduler: str | None, quiet: bool) -> None:
+    """Fit the twin's levers to the published short tests (SPEC 16); resumable."""
+    from pneumpc.studies.calibrate import calibrate, load_calibration
+
+    spec = load_calibration(calibration_file)
+    baseline = None
+    if from_variant is not None:
+        from pneumpc.experiments.config import apply_overrides
+        from pneumpc.experiments.registry import get_experiment
+        from pneumpc.experiments.variants import get_key
+
+        cfg = apply_overrides(get_experiment(spec.tests[0]), {"variant": from_variant})
+        baseline = {k: get_key(cfg, k) for k in spec.search}
+    try:
+        with _sigterm_as_interrupt():
+            info = calibrate(spec, out, trials=trials, workers=workers, scheduler=scheduler,
+                             baseline=baseline,
+                             progress=None if quiet else (lambda s: click.echo(s, err=True)))
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: every finished run and trial is kept in {out}; run the same "
+                   "command again to resume", err=True)
+        sys.exit(130)
+    click.echo(json.dumps(info["best"], default=str))
+    click.echo(f"results: {out / 'trials.parquet'}, {out / 'best.toml'}, {out / 'ablation.csv'}",
+               err=True)

@@ -252,7 +252,9 @@ def _replace_leaf(obj: Any, name: str, value: Any, key: str, section: str) -> An
     if dataclasses.is_dataclass(current):
         raise PneumpcConfigError(f"{key!r} is a section, not a value; set one of its keys")
     try:
-        value = _coerce(current, value, key)
+        # an optional key (default None, e.g. controller.delay) can be set back to None
+        optional = value is None and next(f for f in fields(obj) if f.name == name).default is None
+        value = value if optional else _coerce(current, value, key)
         if hasattr(obj, "replace"):  # DVMPCConfig re-derives Np; PlantOptions validates
             return obj.replace(**{name: value})
         return dataclasses.replace(obj, **{name: value})

@@ -23,7 +23,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["RIG", "Fact", "score_facts", "SHORT_TESTS", "LONG_TESTS", "PUBLISHED", "ACCEPTANCE"]
+__all__ = ["RIG", "Fact", "score_facts", "SHORT_TESTS", "LONG_TESTS", "PUBLISHED", "ACCEPTANCE",
+           "Cell", "CELL_RULES", "score_cells", "twin_value", "PublishedRow", "published_rows",
+           "count_cells", "PUBLISHED_COLUMNS", "median_metrics"]
 
 SHORT_TESTS = tuple(f"PTest{i}" for i in range(1, 7)) + tuple(f"VTest{i}" for i in range(1, 7))
 LONG_TESTS = ("DPC-long", "VC-long")
@@ -193,3 +195,213 @@ def score_facts(metrics: Mapping[str, Mapping[str, Any]],
                           "as stated", "stalled or missing" if (dl or vl) else "—",
                           False if (dl or vl) else None))
     return facts
+
+
+# --------------------------------------------------------------------------- SPEC 16.3
+#: SPEC 16.3: the scored columns of a short test, with the band [lo, hi] as a ratio to the
+#: rig's value (``None`` for the start time, scored as an absolute difference) and the
+#: smallest rig value for which the cell is scored
+CELL_RULES: tuple[tuple[str, str, float, float, float], ...] = (
+    # (cell, metric key, lo, hi, minimum rig value)
+    ("rmse", "rmse_mm", 0.67, 1.5, 0.0),
+    ("mae", "mae_mm", 0.5, 2.0, 0.0),
+    ("mos", "mos_mm", 0.5, 2.0, 0.5),
+    ("msse", "msse_mm", 1.0 / 3.0, 3.0, 0.1),
+    ("energy", "system_J", 0.67, 1.5, 0.0),       # DPC; VC: +-5 % (VC_ENERGY_BAND)
+    ("start", "start_s", math.nan, math.nan, 0.0),  # +-START_CELL_TOL_S
+)
+VC_ENERGY_BAND = (0.95, 1.05)
+START_CELL_TOL_S = 0.04
+#: published column -> the twin's metrics.json value
+_TWIN_VALUE = {
+    "rmse_mm": lambda m: m.get("rmse_mm"), "mae_mm": lambda m: m.get("mae_mm"),
+    "mos_mm": lambda m: m.get("mos_mm"), "msse_mm": lambda m: m.get("msse_mm"),
+    "system_J": lambda m: (m.get("energy_J") or {}).get("system"),
+    "pump_J": lambda m: (m.get("energy_J") or {}).get("pump"),
+    "valve_J": lambda m: (m.get("energy_J") or {}).get("valve"),
+    "start_s": lambda m: m.get("start_time_s"), "settling_s": lambda m: m.get("settling_time_s"),
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One scored cell of SPEC 16.3: a short test's metric against the rig's.
+
+    Attributes
+    ----------
+    test, cell : str
+        Test name and cell name (``rmse``, ``mae``, ``mos``, ``msse``, ``energy``, ``start``).
+    twin, rig : float or None
+        The twin's value and the rig's (mm, J or s as the metric).
+    lo, hi : float
+        The band: ``lo <= twin <= hi`` is in band.
+    in_band : bool
+        Whether the twin's value lies in the band (False for a missing value).
+    distance : float
+        How far outside the band, in band widths of log ratio (ratio cells) or of
+        the tolerance (start time); 0 in band, capped at 1 for a missing value.
+    """
+
+    test: str
+    cell: str
+    twin: float | None
+    rig: float
+    lo: float
+    hi: float
+    in_band: bool
+    distance: float
+
+
+def _num(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
+def twin_value(m: Mapping[str, Any], column: str) -> float | None:
+    """The twin's value of a published column (``rmse_mm``, ``system_J``, ``start_s``, ...,
+    ``sse3_mm``, ``os2_mm``) from a metrics.json dict; None where it has none."""
+    if column in _TWIN_VALUE:
+        return _num(_TWIN_VALUE[column](m))
+    for prefix, key in (("sse", "sse_mm"), ("os", "os_mm")):
+        if column.startswith(prefix) and column.endswith("_mm") and column[len(prefix):-3].isdigit():
+            j = int(column[len(prefix):-3]) - 1
+            vals = m.get(key) or []
+            return _num(vals[j]) if 0 <= j < len(vals) else None
+    raise KeyError(f"no twin value for the published column {column!r}")
+
+
+def score_cells(name: str, m: Mapping[str, Any], published: Mapping[str, Any]) -> list[Cell]:
+    """The SPEC 16.3 cells of one short test: ``m`` is its metrics.json content and
+    ``published`` its row of :func:`pneumpc.data.short_tests`. Cells whose rig value is
+    below the scoring minimum (MOS < 0.5 mm, MSSE < 0.1 mm) are left out."""
+    cells: list[Cell] = []
+    vc = published["circuit"] == "VC"
+    for cell, col, lo, hi, min_rig in CELL_RULES:
+        rig = published.get(col)
+        if rig is None or rig < min_rig:
+            continue
+        v = twin_value(m, col)
+        if cell == "start":
+            a, b = rig - START_CELL_TOL_S, rig + START_CELL_TOL_S
+            inb = v is not None and a - 1e-9 <= v <= b + 1e-9
+            dist = 1.0 if v is None else max(0.0, abs(v - rig) - START_CELL_TOL_S) / START_CELL_TOL_S
+        else:
+            if cell == "energy" and vc:
+                lo, hi = VC_ENERGY_BAND
+            a, b = lo * rig, hi * rig
+            inb = v is not None and a <= v <= b
+            if v is None or v <= 0 or rig <= 0:
+                dist = 0.0 if inb else 1.0
+            else:
+                width = math.log(hi / lo) / 2.0
+                dist = max(0.0, math.log(a / v), math.log(v / b)) / width
+        cells.append(Cell(name, cell, v, float(rig), a, b, bool(inb), min(float(dist), 10.0)))
+    return cells
+
+
+#: the published columns the "Published and reproduced" table shows, in its order, with the
+#: cell of SPEC 16.3 each is scored by (None: shown, not scored)
+PUBLISHED_COLUMNS: tuple[tuple[str, str | None], ...] = (
+    ("rmse_mm", "rmse"), ("mae_mm", "mae"), ("msse_mm", "msse"), ("mos_mm", "mos"),
+    ("start_s", "start"), ("settling_s", None), ("pump_J", None), ("valve_J", None),
+    ("system_J", "energy"),
+)
+
+
+@dataclass(frozen=True)
+class PublishedRow:
+    """One published number beside the twin's (SPEC 16.4).
+
+    Attributes
+    ----------
+    test, column : str
+        Short test and published column (``rmse_mm``, ``system_J``, ``sse3_mm``, ...).
+    rig : float or None
+        The rig's published value (None where the source has none, e.g. a ``#`` dwell).
+    median, low, high : float or None
+        The twin's median and range over the seeds.
+    ratio : float or None
+        ``median / rig`` (None for the start time and where either is missing or 0).
+    cell : Cell or None
+        The SPEC 16.3 cell when the column is scored, from the twin's median.
+    rig_flag, twin_flags : str
+        Per-dwell columns: the rig's flag and the twin's flag on each seed (``"."`` for none).
+    """
+
+    test: str
+    column: str
+    rig: float | None
+    median: float | None
+    low: float | None
+    high: float | None
+    ratio: float | None
+    cell: Cell | None = None
+    rig_flag: str = ""
+    twin_flags: str = ""
+
+
+def published_rows(runs: Mapping[str, Sequence[Mapping[str, Any]]],
+                   published: Sequence[Mapping[str, Any]]) -> list[PublishedRow]:
+    """Every published number of the short tests beside the twin's median and range.
+
+    Parameters
+    ----------
+    runs : mapping
+        Test name -> the metrics.json dicts of its seeds (seed 0 first).
+    published : sequence
+        The rows of :func:`pneumpc.data.short_tests`.
+
+    Returns
+    -------
+    list of PublishedRow
+        Per test: the :data:`PUBLISHED_COLUMNS`, then ``sse1_mm`` .. ``sse5_mm`` and
+        ``os1_mm`` .. ``os5_mm`` with the flags; tests without runs are left out.
+    """
+    out: list[PublishedRow] = []
+    for row in published:
+        name = row["test"]
+        ms = list(runs.get(name) or [])
+        if not ms:
+            continue
+        cells = {c.cell: c for c in score_cells(name, median_metrics(ms), row)}
+        cols = [(c, cell) for c, cell in PUBLISHED_COLUMNS]
+        cols += [(f"sse{j}_mm", None) for j in range(1, 6)] + [(f"os{j}_mm", None) for j in range(1, 6)]
+        for col, cell in cols:
+            vals = [twin_value(m, col) for m in ms]
+            have = [v for v in vals if v is not None]
+            med = _median_of(vals)
+            rig = row.get(col)
+            ratio = (med / rig if (med is not None and rig not in (None, 0) and col != "start_s")
+                     else None)
+            flag_col = col.replace("_mm", "_flag")
+            twin_flags = ""
+            if col.startswith("sse"):
+                j = int(col[3:-3]) - 1
+                twin_flags = " ".join((m.get("sse_flags") or [""] * 5)[j] or "." for m in ms)
+            out.append(PublishedRow(name, col, rig, med, min(have) if have else None,
+                                    max(have) if have else None, ratio,
+                                    cells.get(cell) if cell else None,
+                                    row.get(flag_col, "") or "", twin_flags))
+    return out
+
+
+def _median_of(vals: Sequence[float | None]) -> float | None:
+    have = sorted(v for v in vals if v is not None)
+    if len(have) * 2 <= len(vals):
+        return None
+    n = len(have)
+    return have[n // 2] if n % 2 else 0.5 * (have[n // 2 - 1] + have[n // 2])
+
+
+def median_metrics(ms: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """A metrics dict holding the per-key median over seeds (for the scored cells)."""
+    med: dict[str, Any] = {k: _median_of([twin_value(m, c) for m in ms]) for k, c in (
+        ("rmse_mm", "rmse_mm"), ("mae_mm", "mae_mm"), ("mos_mm", "mos_mm"),
+        ("msse_mm", "msse_mm"), ("start_time_s", "start_s"))}
+    med["energy_J"] = {"system": _median_of([twin_value(m, "system_J") for m in ms])}
+    return med
+
+
+def count_cells(rows: Sequence[PublishedRow]) -> tuple[int, int]:
+    """(cells in band, cells scored) over the rows of :func:`published_rows`."""
+    cells = [r.cell for r in rows if r.cell is not None]
+    return sum(c.in_band for c in cells), len(cells)

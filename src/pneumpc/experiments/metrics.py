@@ -114,6 +114,12 @@ class MetricRules:
         With all valves closed, slower motion than this still counts as
         settled (leakage creep) [m/s]; a 70 mm / 0.5 s cycloid averages
         0.14 m/s and peaks at 0.28 m/s.
+    os_unsettled : {"none", "last"}
+        The overshoot of a move whose dwell never settles (``#``): ``"none"``
+        (the source's tables, SPEC 11.1: VTest3 has ``#`` in the same dwells
+        for SSE and OS, and its MOS is the mean over the settled dwells) or
+        ``"last"`` (pneumpc 0.2: measured from the dwell's last position;
+        the ``rig-0.2`` and ``literal`` readings keep it, D-K6).
     """
 
     settle_samples: int = 10
@@ -122,8 +128,13 @@ class MetricRules:
     late_window_s: float = 0.1
     drift_min_m: float = 6.35e-6
     creep_speed_max_m_s: float = 0.5e-3
+    os_unsettled: str = "none"
 
     def __post_init__(self) -> None:
+        if self.os_unsettled not in ("none", "last"):
+            raise PneumpcConfigError(
+                f"metrics.os_unsettled = {self.os_unsettled!r} is not allowed: use 'none' (no "
+                "overshoot where a dwell never settles, as the source's tables) or 'last'")
         n = self.settle_samples
         if isinstance(n, bool) or not isinstance(n, int) or n < 2:
             raise PneumpcConfigError(
@@ -357,16 +368,18 @@ def sse_analysis(
 
 
 def overshoots_mm(
-    t: np.ndarray, y: np.ndarray, move_list: Sequence[Move], sse: Sequence[SSEResult]
+    t: np.ndarray, y: np.ndarray, move_list: Sequence[Move], sse: Sequence[SSEResult],
+    unsettled: str = "last",
 ) -> list[float | None]:
     """OS_j: peak excursion beyond the settled position, in the direction of travel [mm].
 
     For move j the peak is taken from its start to the end of its dwell;
     the settled position is the mean measured position over the SSE
-    evaluation window, or, when the dwell has no SSE (``#``, never
-    settled), the last position of the dwell. OS_j >= 0. A stalled move
-    (never reached, or did not move) has no overshoot: None (null), like
-    its SSE.
+    evaluation window. When the dwell has no SSE (``#``, never settled) there
+    is no settled position: with ``unsettled = "none"`` (the source's tables)
+    the overshoot is None, with ``"last"`` it is measured from the last
+    position of the dwell. OS_j >= 0. A stalled move (never reached, or did
+    not move) has no overshoot: None (null), like its SSE.
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
@@ -377,6 +390,9 @@ def overshoots_mm(
             continue
         i0 = _idx_at_or_after(t, mv.start_s)
         i1 = _idx_at_or_before(t, mv.dwell_end_s)
+        if s.value_mm is None and unsettled == "none":
+            out.append(None)
+            continue
         if s.value_mm is not None:
             w0 = _idx_at_or_after(t, s.window_s[0])
             w1 = _idx_at_or_before(t, s.window_s[1])
@@ -594,7 +610,7 @@ def compute_metrics(
     Ts = _nominal_Ts(t) if Ts is None else float(Ts)
     mv = moves(n_cycles, idle_s)
     sse = sse_analysis(t, y, yd, mode, mv, rules)
-    os_ = overshoots_mm(t, y, mv, sse)
+    os_ = overshoots_mm(t, y, mv, sse, rules.os_unsettled)
     values = [s.value_mm for s in sse]
     finite = [abs(v) for v in values if v is not None]
     os_values = [abs(v) for v in os_ if v is not None]

@@ -1,4 +1,4 @@
-"""Readings of the source: ``rig`` (the default) and ``literal`` (SPEC 5.3 [revised], 10.2, 11).
+"""Readings of the source: ``rig`` (default), ``rig-0.2`` and ``literal`` (SPEC 5.3 [revised], 10.2, 11, 16).
 
 The source prints the controller and the component models, but not every
 detail that decides how the published settings behave: how the actuation
@@ -27,16 +27,18 @@ from typing import Any, Mapping
 
 from pneumpc.errors import PneumpcConfigError
 
-__all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES", "apply_variant", "variant_values", "get_key"]
+__all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES", "RIG_02_CHANGES", "CALIBRATED_CHANGES",
+           "READINGS", "VARIANT_KEYS", "apply_variant", "variant_values", "get_key"]
 
 #: the variants, in the order the report shows them
-VARIANTS: tuple[str, ...] = ("rig", "literal")
+VARIANTS: tuple[str, ...] = ("rig", "rig-0.2", "literal")
 #: what ``pneumpc run`` / ``reproduce`` use when no ``--variant`` is given
 DEFAULT_VARIANT = "rig"
 
-#: the keys the rig reading changes, with their rig values (each one a D-V entry in
-#: docs/decisions.md with the source text it rests on; chosen by studies/fidelity.toml)
-RIG_CHANGES: Mapping[str, Any] = {
+#: the keys the 0.2 rig reading changes, with their values (each one a D-V entry in
+#: docs/decisions.md with the source text it rests on; chosen by studies/fidelity.toml);
+#: ``--variant rig-0.2`` since 0.3
+RIG_02_CHANGES: Mapping[str, Any] = {
     # D-V1: the prediction's pump responds as the rig's prediction evidently did ("the
     # initial pump mass flow was relatively large for small steps"; PTest5/6 left M1 with
     # M2, SPEC 11): a first-order lag one sample after the command is in force, its time
@@ -50,7 +52,45 @@ RIG_CHANGES: Mapping[str, Any] = {
     # D-V3: pressure sensors are not noise-free: 100 Pa std, the order of the source's
     # reported pressure-prediction errors (MEANAE 0.03-0.21 kPa, SPEC 2.6)
     "plant.noise_p": 100.0,
+    # the overshoot of a dwell that never settles, as 0.2 measured it (D-K6)
+    "metrics.os_unsettled": "last",
 }
+
+#: the calibrated reading (SPEC 16, since 0.3): the keys chosen by ``make calibrate``
+#: (studies/calibrate.toml) on the twelve published short tests, each a D-K entry in
+#: docs/decisions.md with the source text it rests on and its plausible range
+CALIBRATED_CHANGES: Mapping[str, Any] = {
+    # the prediction (what the rig's controller could have known, SPEC 16.1)
+    "controller.pump_model": "lag",          # D-V1, kept
+    "controller.pump_tau_s": 0.0248,         # D-K5
+    "controller.pump_delay": 1,              # D-V1, kept
+    "controller.friction_rule": "literal",   # D-K5: the source's rule (SPEC 2.7)
+    "controller.delay": 1,                   # D-K4: the prediction counts one delay step
+    # the twin (SPEC 16.1)
+    "plant.motor_time_scale": 1.75,          # D-K1: stage 1, the source's motor-fit table
+    "plant.noise_n": 10.0,                   # D-K1
+    "plant.noise_p": 100.0,                  # D-V3, kept
+    "plant.static_friction_scale": 0.6198,   # D-K2
+    "plant.dynamic_friction_scale": 0.6634,  # D-K2
+    "plant.pump_flow_scale": 1.0474,         # D-K3
+    "plant.valve_conductance_scale": 0.9141,  # D-K3
+    "params.geometry.V_a0": 7.06e-6,         # D-K3
+    "params.geometry.V_b0": 8.44e-6,         # D-K3
+    "params.geometry.M": 0.8498,             # D-K3
+    "metrics.os_unsettled": "none",          # D-K6: as the source's tables
+}
+
+#: every reading's keys and values; a key a reading does not list takes its literal value
+READINGS: Mapping[str, Mapping[str, Any]] = {
+    "rig": CALIBRATED_CHANGES,
+    "rig-0.2": RIG_02_CHANGES,
+    # the printed reading is pneumpc 0.1.0 bit for bit, its overshoot rule included (D-K6)
+    "literal": {"metrics.os_unsettled": "last"},
+}
+#: every key some reading changes (a variant sets all of them)
+VARIANT_KEYS: tuple[str, ...] = tuple(dict.fromkeys(k for r in READINGS.values() for k in r))
+#: 0.2 name kept for scripts: the keys of the 0.2 rig reading
+RIG_CHANGES = RIG_02_CHANGES
 
 
 def get_key(cfg: Any, key: str) -> Any:
@@ -74,14 +114,14 @@ def variant_values(name: str) -> dict[str, Any]:
     if name not in VARIANTS:
         raise PneumpcConfigError(
             f"variant = {name!r} is unknown; choose one of {', '.join(map(repr, VARIANTS))} "
-            "(SPEC 10.2: 'rig' reproduces the rig's behaviour, 'literal' the printed reading)")
-    if name == "rig":
-        return dict(RIG_CHANGES)
+            "(SPEC 10.2, 16: 'rig' is the twin calibrated on the published short tests, 'rig-0.2' "
+            "the 0.2 reading, 'literal' the printed reading)")
     from pneumpc.control.config import DVMPCConfig
     from pneumpc.experiments.config import ExperimentConfig
 
     base = ExperimentConfig("literal", "DPC", "", 2, DVMPCConfig())
-    return {k: get_key(base, k) for k in RIG_CHANGES}
+    literal = {k: get_key(base, k) for k in VARIANT_KEYS}
+    return {**literal, **READINGS.get(name, {})}
 
 
 def apply_variant(cfg: Any, name: Any) -> Any:
@@ -89,7 +129,7 @@ def apply_variant(cfg: Any, name: Any) -> Any:
     from pneumpc.experiments.config import _apply_one
 
     if not isinstance(name, str):
-        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig' or 'literal'")
+        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig', 'rig-0.2' or 'literal'")
     for key, value in variant_values(name).items():
         if key.startswith("controller.") and not hasattr(cfg.controller, key.split(".", 1)[1]):
             continue  # a prediction-model key; the baselines (SPEC 14) predict nothing

@@ -20,6 +20,7 @@ __all__ = [
     "arx_step",
     "arx_simulate",
     "power_bound_for_peak",
+    "time_scaled_arx",
 ]
 
 
@@ -252,3 +253,59 @@ def power_bound_for_peak(
                    options={"ftol": 1e-15, "gtol": 1e-12})
     peak_star = max(float(vals[i, j]), -float(res.fun))
     return pump.p_min + (peak_W - pump.p_min) / peak_star
+
+
+def time_scaled_arx(a: Any, b: Any, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """ARX coefficients of the same motor running ``scale`` times faster (SPEC 16.1, 16.5).
+
+    Each pole ``z`` of ``z^na - a1 z^(na-1) - ... - a_na`` becomes ``z**scale``
+    (the pole of the continuous-time mode ``ln(z)/Ts`` scaled by ``scale``,
+    sampled again at ``Ts``), so the response keeps its shape (damping
+    ratio) on a time axis divided by ``scale``; the input coefficients are
+    rescaled so the DC gain ``sum(b) / (1 - sum(a))`` is unchanged, and the
+    input delay (in samples) is not touched. ``scale = 1`` returns the
+    coefficients unchanged.
+
+    Parameters
+    ----------
+    a : array_like, shape (na,) or (m, na)
+        Autoregressive coefficients ``a1..a_na`` [-] (rows: one motor each;
+        trailing zeros are padding).
+    b : array_like, shape (nb,) or (m, nb)
+        Input coefficients ``b0..b_{nb-1}`` [-].
+    scale : float
+        Time scale [-], > 0 (2 = twice as fast).
+
+    Returns
+    -------
+    (a, b) : tuple of ndarray
+        The scaled coefficients, shaped as given.
+
+    Raises
+    ------
+    PneumpcConfigError
+        ``scale`` is not positive, or a pole lies on the negative real axis
+        (a sampled oscillation at the Nyquist rate has no continuous-time
+        counterpart to scale).
+    """
+    scale = float(scale)
+    if not scale > 0.0 or not np.isfinite(scale):
+        raise PneumpcConfigError(f"motor time scale = {scale!r} must be a positive number")
+    a2 = np.atleast_2d(np.asarray(a, dtype=float)).copy()
+    b2 = np.atleast_2d(np.asarray(b, dtype=float)).copy()
+    if scale != 1.0:
+        for i in range(a2.shape[0]):
+            na = int(np.max(np.nonzero(a2[i])[0]) + 1) if np.any(a2[i]) else 0
+            if na == 0:
+                continue
+            gain = b2[i].sum() / (1.0 - a2[i, :na].sum())
+            poles = np.roots(np.concatenate([[1.0], -a2[i, :na]])).astype(complex)
+            if np.any((np.abs(poles.imag) < 1e-12) & (poles.real <= 0.0)):
+                raise PneumpcConfigError(
+                    f"the ARX {a2[i, :na].tolist()} has a pole on the negative real axis; "
+                    "it cannot be time-scaled (use motor time scale 1)")
+            coeffs = np.real(np.poly(poles ** scale))
+            a2[i, :na] = -coeffs[1:]
+            b2[i] *= gain * (1.0 - a2[i, :na].sum()) / b2[i].sum()
+    shape_a, shape_b = np.shape(a), np.shape(b)
+    return a2.reshape(shape_a), b2.reshape(shape_b)

@@ -74,6 +74,22 @@ class PlantOptions:
     mass_scale: float = _p(1.0, "-", "assumed", "mismatch: factor on the moving mass M")
     valve_conductance_scale: float = _p(1.0, "-", "assumed",
                                         "mismatch: factor on the four valves' conductances")
+    motor_time_scale: float = _p(1.0, "-", "assumed",
+                                 "calibration (SPEC 16.1, 16.5): the plant's motor speed response "
+                                 "runs this many times faster than the printed ARX (each pole z -> "
+                                 "z^s, unit DC gain and the input delay kept); plausible 0.5-3")
+    static_friction_scale: float = _p(1.0, "-", "assumed",
+                                      "calibration (SPEC 16.1): factor on the static friction "
+                                      "F_s(y), on top of friction_scale; plausible 0.5-1.5")
+    dynamic_friction_scale: float = _p(1.0, "-", "assumed",
+                                       "calibration (SPEC 16.1): factor on the dynamic friction "
+                                       "F_dp, F_dn, on top of friction_scale; plausible 0.5-1.5")
+    valve_extra_delay: int = _p(0, "samples", "assumed",
+                                "calibration (SPEC 16.1): samples the valves act later than the "
+                                "d_sw + d_hw the controller knows of; plausible 0-1")
+    pump_extra_delay: int = _p(0, "samples", "assumed",
+                               "calibration (SPEC 16.1): samples the pump speed setpoint acts later "
+                               "than its path (pump_command_path) says; plausible 0-1")
     pump_command_path: str = _p("stacked", "-", "assumed",
                                 "how the actuation delay applies to the pump speed setpoint: "
                                 "'stacked' (through the valves' delay line, then the ARX delay; "
@@ -82,7 +98,15 @@ class PlantOptions:
 
     def __post_init__(self) -> None:
         _positive(self, "sub_step_s", "pump_flow_scale", "mass_scale",
-                  "valve_conductance_scale")
+                  "valve_conductance_scale", "motor_time_scale")
+        _nonneg(self, "static_friction_scale", "dynamic_friction_scale")
+        if not 0.25 <= self.motor_time_scale <= 4.0:
+            _fail(self, "motor_time_scale", self.motor_time_scale,
+                  "it must lie in [0.25, 4] (a motor 4x slower or faster than its fitted ARX)")
+        for name in ("valve_extra_delay", "pump_extra_delay"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 5:
+                _fail(self, name, v, "it must be a whole number of samples in 0..5")
         _nonneg(self, "rod_leak_conductance", "piston_leak_conductance", "tank_leak_conductance",
                 "noise_y", "noise_p",
                 "noise_n", "friction_scale", "stick_velocity")

@@ -19,6 +19,7 @@ import numpy as np
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
 from pneumpc.models.cylinder import volume_a, volume_b
 from pneumpc.models.packed import pack
+from pneumpc.models.pump import time_scaled_arx
 from pneumpc.modes import MODE_VALVES, N_MODES, mode_index
 from pneumpc.params import DEFAULT_PARAMS, VALVE_NAMES, SystemParams
 from pneumpc.plant import _kernel as kn
@@ -106,10 +107,15 @@ class SimulatedPlant(Plant):
             geom=geom,
             valves=valves,
             pump_flow=pk.pump_flow * options.pump_flow_scale,
-            fr_static=pk.fr_static * options.friction_scale,
-            fr_pos=pk.fr_pos * options.friction_scale,
-            fr_neg=pk.fr_neg * options.friction_scale,
+            fr_static=pk.fr_static * (options.friction_scale * options.static_friction_scale),
+            fr_pos=pk.fr_pos * (options.friction_scale * options.dynamic_friction_scale),
+            fr_neg=pk.fr_neg * (options.friction_scale * options.dynamic_friction_scale),
         )
+        if options.motor_time_scale != 1.0:  # SPEC 16.5: a faster (or slower) motor
+            arx_a, arx_b = time_scaled_arx(pk.arx_a, pk.arx_b, options.motor_time_scale)
+            self._pk = self._pk._replace(arx_a=arx_a, arx_b=arx_b)
+        self._valve_lag = int(options.valve_extra_delay)
+        self._pump_lag = int(options.pump_extra_delay)
         self._n_set = (float(params.pumps.A.speed_setpoint_rpm),
                        float(params.pumps.B.speed_setpoint_rpm))
 
@@ -237,6 +243,9 @@ class SimulatedPlant(Plant):
         self._coil = np.zeros(4)
         self._e_valve = np.zeros(4)
         self._fifo: deque[tuple[int, bool]] = deque([(0, False)] * self.delay)
+        # plant-only extra lags of the valve and pump paths (SPEC 16.1), beyond the delay line
+        self._valve_fifo: deque[int] = deque([0] * self._valve_lag)
+        self._pump_fifo: deque[tuple[int, bool]] = deque([(0, False)] * self._pump_lag)
         self._applied: tuple[int, bool] = (0, False)
         self._k = 0
         self._failed = False
@@ -277,13 +286,21 @@ class SimulatedPlant(Plant):
         fifo = self._fifo
         fifo.append((mi, pon))
         ami, apon = fifo.popleft()
-        self._applied = (ami, apon)
+        pump_cmd = (mi, pon) if self._direct else (ami, apon)  # D-V1: the pump's path
+        if self._valve_lag:  # SPEC 16.1: the valves act later than the controller knows
+            self._valve_fifo.append(ami)
+            ami = self._valve_fifo.popleft()
+        if self._pump_lag:
+            self._pump_fifo.append(pump_cmd)
+            pump_cmd = self._pump_fifo.popleft()
+        self._applied = (ami, pump_cmd[1] if self._pump_lag else apon)
         cv1, cv2, ev1, ev2 = _MODE_VALVES_INT[ami]
+        u_a, u_b = self._speed_inputs(*pump_cmd)
         if self._direct:  # D-V1: the setpoint acts from the command; the ARX delays it
-            u_a, u_b = self._speed_inputs(mi, pon)
             u_na, u_nb = math.nan, math.nan
+        elif self._pump_lag:  # inputs of the next period: the head of the pump's own lag
+            u_na, u_nb = self._speed_inputs(*self._pump_fifo[0])
         else:
-            u_a, u_b = self._speed_inputs(ami, apon)
             # inputs of the next period (head of the delay line), read by an ARX delay of 0
             u_na, u_nb = self._speed_inputs(*fifo[0]) if fifo else (math.nan, math.nan)
         x = self._x
