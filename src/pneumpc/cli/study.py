@@ -114,7 +114,8 @@ def fidelity_cmd(study_dir: Path) -> None:
 @click.option("--trials", type=click.IntRange(min=1), required=True,
               help="Total number of trials (a resumed calibration runs only the missing ones).")
 @click.option("--from-variant", "from_variant", default=None, metavar="VARIANT",
-              help="Enqueue this reading's values of the levers as trial 0 (e.g. rig-0.2).")
+              help="Enqueue this reading's values of the levers as trial 0 (e.g. rig-0.2); the "
+                   "ablation puts each lever back to them.")
 @_WORKERS
 @_SCHED
 @_QUIET
@@ -131,7 +132,7 @@ def calibrate_cmd(calibration_file: Path, out: Path, trials: int, from_variant: 
         from pneumpc.experiments.variants import get_key
 
         cfg = apply_overrides(get_experiment(spec.tests[0]), {"variant": from_variant})
-        baseline = {k: get_key(cfg, k) for k in spec.search}
+        baseline = {k: get_key(cfg, k) for k in [*spec.search, *spec.motor]}
     try:
         with _sigterm_as_interrupt():
             info = calibrate(spec, out, trials=trials, workers=workers, scheduler=scheduler,

@@ -62,21 +62,23 @@ RIG_02_CHANGES: Mapping[str, Any] = {
 CALIBRATED_CHANGES: Mapping[str, Any] = {
     # the prediction (what the rig's controller could have known, SPEC 16.1)
     "controller.pump_model": "lag",          # D-V1, kept
-    "controller.pump_tau_s": 0.0248,         # D-K5
+    "controller.pump_tau_s": 0.01645120090245515,   # D-K5
     "controller.pump_delay": 1,              # D-V1, kept
     "controller.friction_rule": "literal",   # D-K5: the source's rule (SPEC 2.7)
     "controller.delay": 1,                   # D-K4: the prediction counts one delay step
-    # the twin (SPEC 16.1)
+    # the twin (SPEC 16.1); full precision: the cell count is sensitive to the last digits (D-K7)
     "plant.motor_time_scale": 1.75,          # D-K1: stage 1, the source's motor-fit table
     "plant.noise_n": 10.0,                   # D-K1
     "plant.noise_p": 100.0,                  # D-V3, kept
-    "plant.static_friction_scale": 0.6198,   # D-K2
-    "plant.dynamic_friction_scale": 0.6634,  # D-K2
-    "plant.pump_flow_scale": 1.0474,         # D-K3
-    "plant.valve_conductance_scale": 0.9141,  # D-K3
-    "params.geometry.V_a0": 7.06e-6,         # D-K3
-    "params.geometry.V_b0": 8.44e-6,         # D-K3
-    "params.geometry.M": 0.8498,             # D-K3
+    "plant.static_friction_scale": 0.6717420382072271,   # D-K2
+    "plant.dynamic_friction_scale": 0.6233548174459429,  # D-K2
+    "plant.pump_flow_scale": 1.0104561946502262,   # D-K3
+    "plant.valve_conductance_scale": 0.9855983320122385,  # D-K3
+    "plant.rod_leak_conductance": 7.996987772797896e-13,  # D-K3 [m^3/(s Pa)]
+    "plant.piston_leak_conductance": 6.199438398283951e-13,  # D-K3 [m^3/(s Pa)]
+    "params.geometry.V_a0": 7.3220474988495474e-06,  # D-K3 [m^3]
+    "params.geometry.V_b0": 4.592939376991754e-06,  # D-K3 [m^3]
+    "params.geometry.M": 0.6410292026057655,    # D-K3 [kg], at the low edge of its range
     "metrics.os_unsettled": "none",          # D-K6: as the source's tables
 }
 

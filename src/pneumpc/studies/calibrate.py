@@ -539,11 +539,13 @@ def ablate(client: Any, out: Path, spec: CalibrationSpec, best: Mapping[str, Any
     """Which levers mattered: the best keys, then each lever put back to its base value.
 
     ``base`` gives the base value of a lever; a lever without one takes the value
-    the tests' configuration has without any calibration key (the registry's).
+    the tests' configuration has without any calibration key (the registry's, with
+    the file's ``[set]`` keys).
     Rows: ``lever`` (``"(best)"`` first), ``best``, ``base``, ``loss``, ``cells``,
     ``stalled``, ``edge`` (the best value lies within 5 % of its range's end).
     """
-    cfg0 = apply_overrides(get_experiment(spec.tests[0]), spec.fixed)
+    cfg0 = apply_overrides(get_experiment(spec.tests[0]),
+                           {k: v for k, v in spec.fixed.items() if k not in spec.motor})
     rows = []
     sc = score_trial(run_configs(client, out, spec, best))
     rows.append({"lever": "(best)", "best": None, "base": None, "loss": sc.loss, "cells": sc.cells,
