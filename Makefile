@@ -57,7 +57,7 @@ TUNE_BASELINES := tune-dpc-smc tune-vc-smc tune-dpc-pid tune-vc-pid
 tune-baselines: $(TUNE_BASELINES)
 $(TUNE_BASELINES): $(STAMP)
 	$(BIN)/pneumpc study run studies/$@.toml --out $(STUDY_OUT)/$@
-	$(BIN)/python -m pneumpc.experiments.comparison choose $(STUDY_OUT)/$@
+	$(BIN)/python -m pneumpc.report.comparison choose $(STUDY_OUT)/$@
 
 # issue 9: the fidelity study (docs/fidelity.md): five stages over the readings of the source,
 # each scored against the rig's facts (SPEC 11) into results-fidelity/STAGE/fidelity.{csv,md}

@@ -1,6 +1,6 @@
 """DVMPC solver benchmark (issue #4): ``python benchmarks/bench_controllers.py [--quick] [--json]``.
 
-Same as ``pneumpc bench``; the logic lives in :mod:`pneumpc.experiments.bench`.
+Same as ``pneumpc bench``; the logic lives in :mod:`pneumpc.bench.solve_time`.
 """
 
 from __future__ import annotations

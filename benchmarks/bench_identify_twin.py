@@ -18,7 +18,7 @@ import time
 
 from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import simulate_experiment
+from pneumpc.runs.runner import simulate_experiment
 from pneumpc.ident.twin import fit_twin
 
 HIDDEN = {"params.geometry.M": 1.3, "plant.friction_scale": 1.2, "params.geometry.V_a0": 8e-6}

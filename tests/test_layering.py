@@ -1,11 +1,15 @@
-"""Architecture layering over the source files (issue 13, STYLE/PREAMBLE):
+"""Architecture layering over the source files (issue 13, issue 17, STYLE/PREAMBLE):
 
-    base (errors, params, modes, signals, _version, _numba_cache) < models < plant < control
-    < closedloop/loop < experiments < studies/rig/gym/ident < cli
+    base (errors, params, modes, signals, data, _version, _numba_cache) 0 < models 1 < plant 2
+    < control 3 < closedloop/loop 4 < experiments 5 (what an experiment is: config, variants,
+    registry, trajectory, metrics, fidelity, build, fingerprint) < runs 6 (the run-folder writer)
+    < report 7 (the reproduction report) < studies/bench/rig/gym/ident 8 < cli 9
 
 A module never imports one of a higher layer, at module level or inside a
 function. Read with :mod:`ast` (nothing is imported), so a lazy import
-counts too. Modules of a layer not listed here are not checked.
+counts too. Modules of a layer not listed here are not checked. No module
+imports itself through a chain of others (no import circle anywhere in
+``src/pneumpc``, issue 17), again counting imports inside functions.
 """
 
 from __future__ import annotations
@@ -26,12 +30,15 @@ LAYERS: dict[str, int] = {
     "control": 3,
     "closedloop": 4, "loop": 4,
     "experiments": 5,
-    "studies": 6, "rig": 6, "gym": 6, "ident": 6,
-    "cli": 7,
+    "runs": 6,
+    "report": 7,
+    "studies": 8, "bench": 8, "rig": 8, "gym": 8, "ident": 8,
+    "cli": 9,
 }
 #: the rule of issue 13 stated outright: these never import those
 LOWER = ("models", "plant", "control")
-HIGHER = ("closedloop", "loop", "experiments", "studies", "rig", "gym", "ident", "cli")
+HIGHER = ("closedloop", "loop", "experiments", "runs", "report", "studies", "bench", "rig", "gym", "ident",
+          "cli")
 
 
 def _module_name(path: Path) -> list[str]:
@@ -106,3 +113,90 @@ def test_the_checker_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     assert any("pneumpc.closedloop" in f for f in found)
     assert any("pneumpc.experiments.config" in f for f in found)
     assert any("pneumpc.cli" in f for f in found)
+
+
+# --------------------------------------------------------------------------
+# no import circle (issue 17)
+# --------------------------------------------------------------------------
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """``{module: modules it imports}`` over every source file; a ``from a import b`` names the
+    module ``a.b`` if it is one, else ``a`` (the longest prefix that is a module of the package)."""
+    mods = {".".join(_module_name(p)): p for p in _sources()}
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for name, path in mods.items():
+        for _, target in _imports(path):
+            parts = target.split(".")
+            while parts and ".".join(parts) not in mods:
+                parts.pop()
+            dst = ".".join(parts)
+            if dst and dst != name and dst != "pneumpc":
+                graph[name].add(dst)
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10 * len(graph) + 100))
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circle_anywhere_in_the_package():
+    circles = _circles(_import_graph())
+    assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
+
+
+def test_the_circle_finder_sees_a_lazy_circle_through_three_modules(tmp_path, monkeypatch):
+    """The oracle itself: a -> b (module level) -> c (relative) -> a (inside a function) is one circle;
+    d imports a but is not part of it."""
+    pkg = tmp_path / "pneumpc"
+    (pkg / "x").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "x" / "__init__.py").write_text("")
+    (pkg / "x" / "a.py").write_text("from pneumpc.x import b\n")
+    (pkg / "x" / "b.py").write_text("from .c import thing\n")
+    (pkg / "x" / "c.py").write_text("def f():\n    import pneumpc.x.a\nthing = 1\n")
+    (pkg / "x" / "d.py").write_text("from pneumpc.x.a import b\n")
+    monkeypatch.setattr(sys.modules[__name__], "SRC", pkg)
+    assert _circles(_import_graph()) == [["pneumpc.x.a", "pneumpc.x.b", "pneumpc.x.c"]]
+
+
+def test_the_new_folders_sit_in_their_layers():
+    """DESIGN 2: experiments (definition) < runs (run folders) < report < studies and bench."""
+    assert LAYERS["experiments"] < LAYERS["runs"] < LAYERS["report"] < LAYERS["studies"] == LAYERS["bench"]
+    assert LAYERS["report"] < LAYERS["rig"] < LAYERS["cli"]
+    for folder in ("experiments", "runs", "report", "studies", "bench"):
+        assert (SRC / folder / "__init__.py").is_file(), folder

@@ -7,7 +7,7 @@ import json
 from click.testing import CliRunner
 
 from pneumpc.cli import cli
-from pneumpc.experiments.bench import run_benchmark
+from pneumpc.bench.solve_time import run_benchmark
 from pneumpc.control.minlp import available
 
 
@@ -31,7 +31,7 @@ def test_bench_cli_help():
 
 
 def test_bonmin_reports_or_skips():
-    from pneumpc.experiments.bench import record_problems
+    from pneumpc.bench.solve_time import record_problems
     from pneumpc.control.minlp import bonmin_benchmark
 
     if not available()[0]:

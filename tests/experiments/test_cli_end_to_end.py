@@ -10,10 +10,10 @@ import time
 import pandas as pd
 import pytest
 
-import pneumpc.experiments.runner as runner
+import pneumpc.runs.runner as runner
 from pneumpc.cli import main
 from pneumpc.experiments.metrics import LONG_KEYS, METRICS_KEYS, VC_KEYS
-from pneumpc.experiments.records import assemble_parts, read_status
+from pneumpc.runs.records import assemble_parts, read_status
 
 FLAGS = {"", "*", "**", "+", "#"}
 

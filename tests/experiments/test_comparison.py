@@ -11,7 +11,7 @@ import pytest
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
 from pneumpc.errors import PneumpcConfigError
-from pneumpc.experiments.comparison import (
+from pneumpc.report.comparison import (
     COMPARED,
     MSSE_MAX_MM,
     PAYLOAD_MASSES_KG,
@@ -24,14 +24,14 @@ from pneumpc.experiments.comparison import (
 from pneumpc.experiments.config import (
     allowed_keys,
     apply_overrides,
-    config_fingerprint,
     config_to_dict,
     config_to_toml,
     load_config_file,
 )
+from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.experiments.registry import BASELINES, FULL_SET, get_experiment
-from pneumpc.experiments.reproduce import reproduce_configs
-from pneumpc.experiments.runner import run_experiment
+from pneumpc.studies.reproduce import reproduce_configs
+from pneumpc.runs.runner import run_experiment
 
 
 @pytest.mark.parametrize("name", list(BASELINES))
@@ -148,7 +148,7 @@ def _fake_run(root, name, circuit, rmse, energy, stalled=False, sps=5.0):
 
 
 def test_comparison_section_from_measured_numbers(tmp_path):
-    from pneumpc.experiments.report import Doc
+    from pneumpc.report.build import Doc
 
     _fake_run(tmp_path, "PTest5", "DPC", 5.0, 60.0)
     _fake_run(tmp_path, "PTest5-Nm5", "DPC", 3.0, 40.0, sps=2.0)
@@ -185,7 +185,7 @@ def test_every_compared_name_is_registered():
 
 def test_no_comparison_section_without_a_baseline(tmp_path):
     """``reproduce --quick`` runs PTest5 and VTest6 only: no section, no claim about baselines."""
-    from pneumpc.experiments.report import Doc
+    from pneumpc.report.build import Doc
 
     _fake_run(tmp_path, "PTest5", "DPC", 5.0, 60.0)
     doc, tables = Doc(), []

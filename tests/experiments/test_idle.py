@@ -127,7 +127,7 @@ def test_closed_loop_with_a_gap_matches_the_run_without_it_until_the_gap():
     """One pattern: the setpoint with and without a trailing gap is the same function
     (both hold 30 mm after the pattern), so the two runs agree sample for sample up
     to 4.5 s; the gapped run goes on holding for 2 s and its cycle energy includes it."""
-    from pneumpc.experiments.runner import run_metrics, simulate_experiment
+    from pneumpc.runs.runner import run_metrics, simulate_experiment
 
     base = apply_overrides(get_experiment("PTest5"), {"n_patterns": 1})
     gap = apply_overrides(base, {"idle_s": 2.0})

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pneumpc.errors import PneumpcInputError
-from pneumpc.experiments.records import (
+from pneumpc.runs.records import (
     RunRecorder,
     assemble_parts,
     check_writable,
@@ -15,8 +15,8 @@ from pneumpc.experiments.records import (
     read_status,
 )
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.report import build_report
-from pneumpc.experiments.runner import run_experiment
+from pneumpc.report.build import build_report
+from pneumpc.runs.runner import run_experiment
 
 from .synthetic import fake_simulate
 
@@ -142,7 +142,7 @@ def test_report_from_fake_runs(tmp_path):
 
 
 def test_reproduce_resumes_after_an_interruption(tmp_path):
-    from pneumpc.experiments.reproduce import reproduce
+    from pneumpc.studies.reproduce import reproduce
 
     calls = []
 
@@ -205,7 +205,7 @@ def test_a_run_being_written_by_a_live_process_is_never_touched(tmp_path):
     import subprocess
     import sys
 
-    from pneumpc.experiments.reproduce import reproduce
+    from pneumpc.studies.reproduce import reproduce
 
     d = tmp_path / "PTest5"
     rec = RunRecorder(d, experiment="PTest5")
@@ -228,7 +228,7 @@ def test_a_run_being_written_by_a_live_process_is_never_touched(tmp_path):
 
 
 def test_reproduce_moves_a_failed_record_aside(tmp_path):
-    from pneumpc.experiments.reproduce import reproduce
+    from pneumpc.studies.reproduce import reproduce
 
     def broken(cfg, *, on_sample=None):
         on_sample({"t_s": 0.0, "mode": 1})
@@ -246,7 +246,7 @@ def test_reproduce_moves_a_failed_record_aside(tmp_path):
 
 def test_reproduce_does_not_reuse_a_run_of_older_code(tmp_path, monkeypatch):
     import pneumpc._version
-    from pneumpc.experiments.reproduce import reproduce
+    from pneumpc.studies.reproduce import reproduce
 
     real = pneumpc._version.__version__
     monkeypatch.setattr(pneumpc._version, "__version__", "0.0.0-older")

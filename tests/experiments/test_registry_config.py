@@ -6,11 +6,11 @@ from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.experiments.config import (
     allowed_keys,
     apply_overrides,
-    config_fingerprint,
     config_to_toml,
     load_config_file,
     parse_set_options,
 )
+from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.experiments.registry import EXPERIMENTS, FULL_SET, QUICK_SET, get_experiment
 
 # SPEC 6.2 tables: name -> (Np, Nm, Ndelta, tracking weight, w_v, w_p or w_cv)

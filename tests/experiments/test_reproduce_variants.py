@@ -8,7 +8,7 @@ import json
 import pytest
 
 from pneumpc.cli import main
-from pneumpc.experiments.reproduce import reproduce, reproduce_configs
+from pneumpc.studies.reproduce import reproduce, reproduce_configs
 
 
 def _run(argv):

@@ -7,7 +7,7 @@ each entry holds every leaf of metrics.json (flattened to dotted keys) except th
 clock decides (:data:`CLOCK_KEYS`) and the ones that name the code rather than the result
 (:data:`NOT_RESULT_KEYS`). Numbers are compared with ``==`` (JSON keeps every bit of a float).
 
-Each run goes through the library's own run path, :func:`pneumpc.experiments.runner.run_experiment`,
+Each run goes through the library's own run path, :func:`pneumpc.runs.runner.run_experiment`,
 the function ``pneumpc run NAME --out DIR`` calls, and its metrics.json is read back from disk.
 
 Regenerate deliberately (only when a result is meant to change, with a docs/decisions.md entry)::
@@ -27,7 +27,7 @@ import pytest
 
 from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import run_experiment
+from pneumpc.runs.runner import run_experiment
 
 SNAPSHOT = Path(__file__).parent / "data" / "snapshot_0.2.json"
 #: the 14 published tests (SPEC 11.1)

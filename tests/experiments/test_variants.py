@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from pneumpc.errors import PneumpcConfigError
-from pneumpc.experiments.config import apply_overrides, config_fingerprint, config_to_toml
+from pneumpc.experiments.config import apply_overrides, config_to_toml
+from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import run_metrics, simulate_experiment
-from pneumpc.experiments.variants import RIG_CHANGES, VARIANTS, variant_values
+from pneumpc.runs.runner import run_metrics, simulate_experiment
+from pneumpc.experiments.config import variant_values
+from pneumpc.experiments.variants import RIG_CHANGES, VARIANTS
 
 #: metrics of pneumpc 0.1.0 (`make reproduce` on main before the variants existed):
 #: rmse_mm, energy_J.system, stalled
@@ -56,7 +58,7 @@ def test_variant_is_applied_first_and_sets_every_key():
         vals = variant_values(name)
         assert set(vals) == set(RIG_CHANGES)
         cfg = apply_overrides(base, {"variant": name})
-        from pneumpc.experiments.variants import get_key
+        from pneumpc.experiments.config import get_key
 
         for k, v in vals.items():
             assert get_key(cfg, k) == v

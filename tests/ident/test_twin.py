@@ -20,7 +20,7 @@ from pneumpc.cli import main
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.experiments.config import apply_overrides, load_config_file
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import simulate_experiment
+from pneumpc.runs.runner import simulate_experiment
 from pneumpc.ident.twin import fit_twin, read_log, replay
 from pneumpc.params import load_params
 

@@ -129,9 +129,9 @@ def test_workers_are_warm_before_the_first_run():
     from pneumpc.studies.engine import dask_client, warm_workers
 
     def state() -> tuple[bool, int]:
-        from pneumpc.experiments.config import source_fingerprint
+        from pneumpc.experiments.fingerprint import source_fingerprint
 
-        return "pneumpc.experiments.runner" in sys.modules, source_fingerprint.cache_info().currsize
+        return "pneumpc.runs.runner" in sys.modules, source_fingerprint.cache_info().currsize
 
     cfg = apply_overrides(get_experiment("PTest5"), {"n_patterns": 0})
     with dask_client(workers=2) as client:

@@ -20,7 +20,7 @@ import pytest
 from pneumpc.errors import PneumpcInputError
 from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import run_experiment
+from pneumpc.runs.runner import run_experiment
 from pneumpc.studies.run import run_study
 from pneumpc.studies.spec import load_study, load_tune
 from pneumpc.studies.tune import tune_study

@@ -24,7 +24,7 @@ def bench(as_json: bool, quick: bool, no_bonmin: bool, circuit: str, out: str | 
     solver matched the exhaustive optimum wherever that was run. Timings
     are wall clock: on a loaded machine they are upper bounds.
     """
-    from pneumpc.experiments.bench import run_benchmark
+    from pneumpc.bench.solve_time import run_benchmark
 
     circuits = ("DPC", "VC") if circuit.lower() == "both" else (circuit.upper(),)
     log = (lambda s: click.echo(s, err=True)) if as_json else click.echo

@@ -88,7 +88,7 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
     from pneumpc.errors import PneumpcInputError
-    from pneumpc.experiments.records import prepare_run_dir
+    from pneumpc.runs.records import prepare_run_dir
     from pneumpc.rig.faults import parse_faults
     from pneumpc.rig.io import open_io
     from pneumpc.rig.runner import run_on_rig

@@ -126,8 +126,8 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
         raise PneumpcInputError("missing --out DIR: the folder the run is written to")
     from tqdm import tqdm
 
-    from pneumpc.experiments.records import prepare_run_dir
-    from pneumpc.experiments.runner import run_experiment
+    from pneumpc.runs.records import prepare_run_dir
+    from pneumpc.runs.runner import run_experiment
 
     prepare_run_dir(out, force=force)  # reported before anything is simulated
     bar = tqdm(total=cfg.n_steps, unit="sample", desc=cfg.name, disable=quiet, dynamic_ncols=True)
@@ -175,7 +175,7 @@ def reproduce(out: Path, quick: bool, jobs: int | None, only: tuple[str, ...], c
     The main tables use the default reading ('rig'); the published tests also run under the
     literal reading (folders NAME@literal), reported beside it.
     """
-    from pneumpc.experiments.reproduce import reproduce as _reproduce
+    from pneumpc.studies.reproduce import reproduce as _reproduce
 
     with _sigterm_as_interrupt():
         s = _reproduce(out, quick=quick, jobs=jobs, force=force, names=list(only) or None, csv=csv,

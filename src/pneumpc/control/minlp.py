@@ -226,7 +226,7 @@ def bonmin_benchmark(problems: dict, n_max: int = 30, nm: int = 3, ndelta: int =
     """Solve up to ``n_max`` recorded problems (Nm = 3) per circuit with Bonmin.
 
     ``problems`` maps ``(circuit, Nm, Ndelta)`` to recorded problems (as in
-    :func:`pneumpc.experiments.bench.run_benchmark`). Returns per circuit the
+    :func:`pneumpc.bench.solve_time.run_benchmark`). Returns per circuit the
     median / max solve time [ms], the fast solver's median on the same
     problems, the speed-up, and the optimality gap of Bonmin's sequence
     ``(J_bonmin - J_opt) / J_opt`` evaluated with the exact prediction.

@@ -43,8 +43,6 @@ allowed.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
 import json
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -59,6 +57,7 @@ from pneumpc.control.smc import SMCConfig
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
+from pneumpc.experiments.variants import RIG_CHANGES, VARIANTS
 from pneumpc.params import DEFAULT_PARAMS, SystemParams, params_to_dict, with_overrides
 from pneumpc.plant.options import PlantOptions
 
@@ -71,6 +70,9 @@ __all__ = [
     "config_to_dict",
     "config_to_toml",
     "config_fingerprint",
+    "apply_variant",
+    "variant_values",
+    "get_key",
     "source_fingerprint",
     "read_toml",
     "allowed_keys",
@@ -173,8 +175,6 @@ class ExperimentConfig:
                 or not 0.0 <= idle <= 3600.0):
             raise PneumpcConfigError(
                 f"idle_s = {idle!r} is not allowed: it must be a number of seconds in 0..3600")
-        from pneumpc.experiments.variants import VARIANTS
-
         if self.variant not in VARIANTS:
             raise PneumpcConfigError(
                 f"variant = {self.variant!r} is unknown; choose one of "
@@ -339,8 +339,6 @@ def apply_overrides(cfg: ExperimentConfig, overrides: Mapping[str, Any]) -> Expe
     items.sort(key=lambda kv: str(kv[0]).strip() not in ("variant", "controller.kind"))
     for key, raw in items:
         if str(key).strip() == "variant":
-            from pneumpc.experiments.variants import apply_variant
-
             value = _parse_literal(raw) if isinstance(raw, str) else raw
             new = apply_variant(cfg, value)
             if new != cfg:
@@ -353,6 +351,50 @@ def apply_overrides(cfg: ExperimentConfig, overrides: Mapping[str, Any]) -> Expe
             done.append(f"{key}={raw if isinstance(raw, str) else json.dumps(raw)}")
         cfg = new
     return dataclasses.replace(cfg, overrides=tuple(done))
+
+
+# --------------------------------------------------------------------------
+# variants (the data: pneumpc.experiments.variants)
+# --------------------------------------------------------------------------
+
+
+def get_key(cfg: Any, key: str) -> Any:
+    """The value of the dotted configuration ``key`` in ``cfg`` (an ExperimentConfig)."""
+    parts = key.split(".")
+    if parts[0] in ("params", "model"):
+        node: Any = cfg.params
+        if parts[0] == "model":
+            node = cfg.model_params
+        for p in parts[1:]:
+            node = getattr(node, p)
+        return node
+    node = cfg
+    for p in parts:
+        node = getattr(node, p)
+    return node
+
+
+def variant_values(name: str) -> dict[str, Any]:
+    """The keys a variant sets and their values (literal: the pneumpc 0.1.0 defaults; SPEC 10.2)."""
+    if name not in VARIANTS:
+        raise PneumpcConfigError(
+            f"variant = {name!r} is unknown; choose one of {', '.join(map(repr, VARIANTS))} "
+            "(SPEC 10.2: 'rig' reproduces the rig's behaviour, 'literal' the printed reading)")
+    if name == "rig":
+        return dict(RIG_CHANGES)
+    base = ExperimentConfig("literal", "DPC", "", 2, DVMPCConfig())
+    return {k: get_key(base, k) for k in RIG_CHANGES}
+
+
+def apply_variant(cfg: Any, name: Any) -> Any:
+    """``cfg`` with every key of variant ``name`` set, and ``cfg.variant = name``."""
+    if not isinstance(name, str):
+        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig' or 'literal'")
+    for key, value in variant_values(name).items():
+        if key.startswith("controller.") and not hasattr(cfg.controller, key.split(".", 1)[1]):
+            continue  # a prediction-model key; the baselines (SPEC 14) predict nothing
+        cfg = _apply_one(cfg, key, value)
+    return dataclasses.replace(cfg, variant=name)
 
 
 def parse_set_options(items: list[str] | tuple[str, ...]) -> dict[str, str]:
@@ -450,46 +492,3 @@ def config_to_toml(cfg: ExperimentConfig) -> str:
            if isinstance(cfg.controller, DVMPCConfig) else "")
     )
     return head + tomli_w.dumps(d)
-
-
-#: package parts that do not shape a run's result (presentation, orchestration)
-_NOT_RESULT_SHAPING = ("cli/", "studies/", "ident/", "experiments/report.py", "experiments/figures.py",
-                       "experiments/comparison.py")
-
-
-@functools.lru_cache(maxsize=1)
-def source_fingerprint() -> str:
-    """Hash of the package source that shapes run results (every ``.py`` of pneumpc except
-    the command line, the study orchestration and the report/figure code).
-
-    Part of :func:`config_fingerprint`: numba does not notice edits to inlined
-    kernels and the version string changes rarely, so a resumed study or
-    reproduction must compare the code itself (DESIGN 2, SPEC 12).
-    """
-    root = Path(__file__).resolve().parent.parent
-    h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        rel = f.relative_to(root).as_posix()
-        if rel.startswith(_NOT_RESULT_SHAPING):
-            continue
-        h.update(rel.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def config_fingerprint(cfg: ExperimentConfig) -> str:
-    """Short hash of everything that changes the run's result (not name/description).
-
-    Includes ``pneumpc.__version__`` and :func:`source_fingerprint`: a run made
-    by other code is not "the same configuration", so ``reproduce`` and the
-    studies never reuse it.
-    """
-    from pneumpc._version import __version__
-
-    d = config_to_dict(cfg)
-    for k in ("description", "overrides"):
-        d.pop(k)
-    d["pneumpc_version"] = __version__
-    d["pneumpc_source"] = source_fingerprint()
-    blob = json.dumps(d, sort_keys=True, default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]

@@ -29,7 +29,8 @@ from pneumpc.control.config import preset
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
 from pneumpc.experiments.config import ExperimentConfig
-from pneumpc.experiments.variants import DEFAULT_VARIANT, apply_variant
+from pneumpc.experiments.config import apply_variant
+from pneumpc.experiments.variants import DEFAULT_VARIANT
 
 __all__ = ["EXPERIMENTS", "get_experiment", "experiment_names", "QUICK_SET", "FULL_SET",
            "QUICK_OVERRIDES", "LONG_PAIRS", "BASELINE_GAINS", "BASELINES"]

@@ -18,16 +18,17 @@ sets each key of :data:`RIG_CHANGES` to its rig value, ``variant =
 "literal"`` sets the same keys to the literal (0.1.0 default) values. It is
 applied before every other key (so ``--variant literal --set KEY=VALUE``
 changes the literal reading), and it is an ordinary key of studies.
+
+This module is data only (DESIGN 2: no import circle); the functions that
+apply a variant, :func:`pneumpc.experiments.config.apply_variant` and
+:func:`~pneumpc.experiments.config.variant_values`, live with the configuration.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Mapping
 
-from pneumpc.errors import PneumpcConfigError
-
-__all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES", "apply_variant", "variant_values", "get_key"]
+__all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES"]
 
 #: the variants, in the order the report shows them
 VARIANTS: tuple[str, ...] = ("rig", "literal")
@@ -51,47 +52,3 @@ RIG_CHANGES: Mapping[str, Any] = {
     # reported pressure-prediction errors (MEANAE 0.03-0.21 kPa, SPEC 2.6)
     "plant.noise_p": 100.0,
 }
-
-
-def get_key(cfg: Any, key: str) -> Any:
-    """The value of the dotted configuration ``key`` in ``cfg`` (an ExperimentConfig)."""
-    parts = key.split(".")
-    if parts[0] in ("params", "model"):
-        node: Any = cfg.params
-        if parts[0] == "model":
-            node = cfg.model_params
-        for p in parts[1:]:
-            node = getattr(node, p)
-        return node
-    node = cfg
-    for p in parts:
-        node = getattr(node, p)
-    return node
-
-
-def variant_values(name: str) -> dict[str, Any]:
-    """The keys a variant sets and their values (literal: the pneumpc 0.1.0 defaults)."""
-    if name not in VARIANTS:
-        raise PneumpcConfigError(
-            f"variant = {name!r} is unknown; choose one of {', '.join(map(repr, VARIANTS))} "
-            "(SPEC 10.2: 'rig' reproduces the rig's behaviour, 'literal' the printed reading)")
-    if name == "rig":
-        return dict(RIG_CHANGES)
-    from pneumpc.control.config import DVMPCConfig
-    from pneumpc.experiments.config import ExperimentConfig
-
-    base = ExperimentConfig("literal", "DPC", "", 2, DVMPCConfig())
-    return {k: get_key(base, k) for k in RIG_CHANGES}
-
-
-def apply_variant(cfg: Any, name: Any) -> Any:
-    """``cfg`` with every key of variant ``name`` set, and ``cfg.variant = name``."""
-    from pneumpc.experiments.config import _apply_one
-
-    if not isinstance(name, str):
-        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig' or 'literal'")
-    for key, value in variant_values(name).items():
-        if key.startswith("controller.") and not hasattr(cfg.controller, key.split(".", 1)[1]):
-            continue  # a prediction-model key; the baselines (SPEC 14) predict nothing
-        cfg = _apply_one(cfg, key, value)
-    return dataclasses.replace(cfg, variant=name)

@@ -144,7 +144,7 @@ def _base_config(circuit: str, config: Any = None, overrides: Mapping[str, Any] 
 
 
 def _key_value(cfg: Any, key: str) -> Any:
-    from pneumpc.experiments.variants import get_key
+    from pneumpc.experiments.config import get_key
 
     return get_key(cfg, key)
 

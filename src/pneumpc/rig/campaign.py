@@ -178,9 +178,9 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
                  watchdog_s: float = 0.1, faults: list[Fault] | None = None,
                  echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the campaign (see the module docstring); returns the faults.json content."""
-    from pneumpc.experiments.records import check_writable
+    from pneumpc.runs.records import check_writable
     from pneumpc.experiments.registry import get_experiment
-    from pneumpc.experiments.runner import write_json
+    from pneumpc.runs.runner import write_json
     from pneumpc.rig.io import ModbusIO
     from pneumpc.rig.runner import run_on_rig
 

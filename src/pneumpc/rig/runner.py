@@ -124,7 +124,7 @@ def _restore_scheduling(rt: str) -> None:
 def _record_main(run_dir: str, experiment: str, fingerprint: str, chunk_rows: int,
                  status: dict, q: Any, parent: int, ready: Any) -> None:
     """The recorder process: rows from the queue to Parquet parts and status.json."""
-    from pneumpc.experiments.records import RunRecorder
+    from pneumpc.runs.records import RunRecorder
 
     rec = RunRecorder(run_dir, experiment=experiment, fingerprint=fingerprint,
                       chunk_rows=chunk_rows)
@@ -242,9 +242,10 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     """
     from pneumpc._version import __version__
     from pneumpc.experiments.build import make_parts
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict, config_to_toml
-    from pneumpc.experiments.records import RunRecorder, prepare_run_dir
-    from pneumpc.experiments.runner import run_metrics, write_json
+    from pneumpc.experiments.config import config_to_dict, config_to_toml
+    from pneumpc.experiments.fingerprint import config_fingerprint
+    from pneumpc.runs.records import RunRecorder, prepare_run_dir
+    from pneumpc.runs.runner import run_metrics, write_json
 
     Ts = float(cfg.params.timing.Ts)
     if duration_s is None:
@@ -481,7 +482,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                    pneumpc_version=__version__, config=config_to_dict(cfg))
     write_json(run_dir / "metrics.json", metrics)
     if figures and len(df) >= 2 and "rmse_mm" in metrics:
-        from pneumpc.experiments.figures import plot_test, save_figure
+        from pneumpc.runs.figures import plot_test, save_figure
 
         save_figure(plot_test(df, metrics, title=f"{cfg.name} (rig)"), run_dir / f"{cfg.name}.png")
     rec.update(status=status, reason=reason)

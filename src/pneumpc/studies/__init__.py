@@ -3,9 +3,11 @@
 * :func:`load_study` / :func:`run_study` -- ``pneumpc study run STUDY.toml``;
 * :func:`load_tune` / :func:`tune_study` -- ``pneumpc study tune TUNE.toml``;
 * :mod:`pneumpc.studies.engine` -- execution on Dask distributed, run
-  folders keyed by configuration fingerprint, resumption.
+  folders keyed by configuration fingerprint, resumption;
+* :mod:`pneumpc.studies.reproduce` -- ``pneumpc reproduce``: every published
+  experiment into its run folder, then the report (a reproduction is a study).
 
-This layer sits above the experiments: it builds
+This layer sits above the experiments, the run folders and the report: it builds
 :class:`~pneumpc.experiments.config.ExperimentConfig` objects and runs them;
 nothing below imports it.
 """

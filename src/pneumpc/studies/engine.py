@@ -6,7 +6,7 @@ inside the task (DESIGN 5). Every run has a folder ``DIR/runs/<fingerprint>/``
 whose ``metrics.json`` the *worker* writes atomically the moment the run
 ends, so a study killed at any point keeps every completed run, and a rerun
 of the same study finds them by fingerprint and simulates nothing again.
-The fingerprint (:func:`~pneumpc.experiments.config.config_fingerprint`)
+The fingerprint (:func:`~pneumpc.experiments.fingerprint.config_fingerprint`)
 covers the whole configuration and a hash of the source code that shapes
 results, so a run made by other code is never reused.
 
@@ -97,8 +97,9 @@ def run_task(task: RunTask) -> dict[str, Any]:
     ``metrics.json`` (``status = "failed"``) and returned in the row.
     """
     from pneumpc._version import __version__
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict
-    from pneumpc.experiments.runner import run_metrics, simulate_experiment, write_json
+    from pneumpc.experiments.config import config_to_dict
+    from pneumpc.experiments.fingerprint import config_fingerprint
+    from pneumpc.runs.runner import run_metrics, simulate_experiment, write_json
 
     t0 = time.perf_counter()
     cfg = task.cfg
@@ -149,7 +150,7 @@ def warm_numba(cfgs: Sequence[Any]) -> float:
     source).
     """
     from pneumpc.experiments.config import apply_overrides
-    from pneumpc.experiments.runner import simulate_experiment
+    from pneumpc.runs.runner import simulate_experiment
 
     t0 = time.perf_counter()
     seen: set[tuple[str, str]] = set()
@@ -177,8 +178,8 @@ def _warm_set(cfgs: Sequence[Any]) -> list[Any]:
 def _warm_worker(cfgs: Sequence[Any]) -> float:
     """Import the run code and load the compiled kernels in this worker process [s]."""
     t0 = time.perf_counter()
-    import pneumpc.experiments.runner  # noqa: F401 - the imports run_task needs
-    from pneumpc.experiments.config import source_fingerprint
+    import pneumpc.runs.runner  # noqa: F401 - the imports run_task needs
+    from pneumpc.experiments.fingerprint import source_fingerprint
 
     source_fingerprint()  # hashes the package source once per process (cached)
     warm_numba(cfgs)
@@ -329,8 +330,9 @@ def execute(client: Any, tasks: Sequence[RunTask],
 
 
 def _record_lost(task: RunTask, exc: BaseException) -> dict[str, Any]:
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict
-    from pneumpc.experiments.runner import write_json
+    from pneumpc.experiments.config import config_to_dict
+    from pneumpc.experiments.fingerprint import config_fingerprint
+    from pneumpc.runs.runner import write_json
 
     m = dict(fingerprint=config_fingerprint(task.cfg), experiment=task.cfg.name,
              circuit=task.cfg.circuit, complete=False, status="failed",

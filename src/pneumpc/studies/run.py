@@ -85,8 +85,8 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         ``"interrupted"``).
     """
     from pneumpc._version import __version__
-    from pneumpc.experiments.config import config_fingerprint
-    from pneumpc.experiments.runner import write_json
+    from pneumpc.experiments.fingerprint import config_fingerprint
+    from pneumpc.runs.runner import write_json
 
     t_start = time.perf_counter()
     out = prepare_study_dir(out_dir, spec.identity())

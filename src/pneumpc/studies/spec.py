@@ -179,7 +179,7 @@ def _range(key: str, v: Any, where: str) -> tuple[float, float]:
 
 
 def _int_key(cfg: Any, key: str) -> bool:
-    from pneumpc.experiments.variants import get_key
+    from pneumpc.experiments.config import get_key
 
     try:
         cur = get_key(cfg, key)

@@ -103,8 +103,8 @@ def tune_study(spec: TuneSpec, out_dir: str | Path, *, trials: int, workers: int
         After the finished trials have been told and written.
     """
     from pneumpc._version import __version__
-    from pneumpc.experiments.config import config_fingerprint
-    from pneumpc.experiments.runner import write_json
+    from pneumpc.experiments.fingerprint import config_fingerprint
+    from pneumpc.runs.runner import write_json
 
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise PneumpcInputError(f"--trials {trials!r} must be an integer >= 1")

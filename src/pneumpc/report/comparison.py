@@ -14,7 +14,7 @@
   findings, written from the measured numbers (so they cannot drift);
 * :func:`choose_gains` -- the tuning rule applied to a study's
   ``results.parquet`` (the same for every baseline, docs/baselines.md);
-  ``python -m pneumpc.experiments.comparison choose DIR`` prints the row.
+  ``python -m pneumpc.report.comparison choose DIR`` prints the row.
 """
 
 from __future__ import annotations
@@ -27,6 +27,9 @@ from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
+
+from pneumpc.report.doc import Table
+from pneumpc.report.tables import load_run
 
 __all__ = ["COMPARED", "PAYLOAD_MASSES_KG", "payload_name", "payload_configs", "is_payload",
            "add_comparison_section", "choose_gains", "plot_payload", "MSSE_MAX_MM", "RMSE_TIE_MM"]
@@ -222,8 +225,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     as CSV by the report) and its figure to ``figs_dir``. Nothing is added
     unless a baseline run is present (``--quick`` runs none).
     """
-    from pneumpc.experiments.figures import save_figure
-    from pneumpc.experiments.report import Table, load_run
+    from pneumpc.runs.figures import save_figure
 
     names = [n for c in COMPARED.values() for _, n in c]
     runs = {}
@@ -322,7 +324,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
 
 def _main(argv: Sequence[str]) -> int:
     if len(argv) != 2 or argv[0] != "choose":
-        print("usage: python -m pneumpc.experiments.comparison choose STUDY_DIR", file=sys.stderr)
+        print("usage: python -m pneumpc.report.comparison choose STUDY_DIR", file=sys.stderr)
         return 2
     df = pd.read_parquet(Path(argv[1]) / "results.parquet")
     try:

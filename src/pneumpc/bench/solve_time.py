@@ -66,7 +66,7 @@ class _Recorder(Solver):
 
 def _reading(variant: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """Controller and plant keys of a reading of the source (experiments.variants)."""
-    from pneumpc.experiments.variants import variant_values
+    from pneumpc.experiments.config import variant_values
 
     vals = variant_values(variant)
     ctrl = {k.split(".", 1)[1]: v for k, v in vals.items() if k.startswith("controller.")}

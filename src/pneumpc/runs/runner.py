@@ -4,7 +4,7 @@
 
 1. the output folder is checked (writable; not holding another run unless
    ``force``) **before** anything is simulated;
-2. the closed loop runs with a :class:`~pneumpc.experiments.records.RunRecorder`
+2. the closed loop runs with a :class:`~pneumpc.runs.records.RunRecorder`
    as its ``on_sample`` hook, so the time series reaches the disk every
    few seconds of simulated time;
 3. for VC the tank pre-charge time and energy go into ``status.json``
@@ -32,14 +32,10 @@ import numpy as np
 import pandas as pd
 
 from pneumpc._version import __version__
-from pneumpc.experiments.config import (
-    ExperimentConfig,
-    config_fingerprint,
-    config_to_dict,
-    config_to_toml,
-)
+from pneumpc.experiments.config import ExperimentConfig, config_to_dict, config_to_toml
+from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.experiments.metrics import compute_metrics
-from pneumpc.experiments.records import RunRecorder, prepare_run_dir
+from pneumpc.runs.records import RunRecorder, prepare_run_dir
 
 __all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable",
            "run_metrics"]
@@ -79,8 +75,8 @@ class RunOutcome:
         return self.timeseries
 
     def plot(self) -> Any:
-        """The test figure (:func:`pneumpc.experiments.figures.plot_test`); never shown."""
-        from pneumpc.experiments.figures import plot_test
+        """The test figure (:func:`pneumpc.runs.figures.plot_test`); never shown."""
+        from pneumpc.runs.figures import plot_test
 
         return plot_test(self.timeseries, self.metrics, title=self.config.name)
 
@@ -231,7 +227,7 @@ def run_experiment(
     )
     write_json(run_dir / "metrics.json", metrics)
     if figures:
-        from pneumpc.experiments.figures import plot_test, save_figure
+        from pneumpc.runs.figures import plot_test, save_figure
 
         save_figure(plot_test(df, metrics, title=cfg.name), run_dir / f"{cfg.name}.png")
     rec.update(status="complete", reason="")

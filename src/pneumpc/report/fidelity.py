@@ -18,6 +18,8 @@ from typing import Any, Mapping
 import pandas as pd
 
 from pneumpc.experiments.fidelity import PUBLISHED, score_facts
+from pneumpc.report.doc import Table, fmt
+from pneumpc.report.tables import long_pairs
 
 __all__ = ["LITERAL_SUFFIX", "literal_name", "add_fidelity_sections", "saving_line"]
 
@@ -55,7 +57,7 @@ def _facts(out: Path, runs: Mapping[str, dict], suffix: str) -> list[Any]:
 
 
 def saving_line(pair: Mapping[str, Any]) -> str:
-    """``"saving after N cycles: 1: a %, 11: b %, ..."`` of a long-test pair (report._long_pairs)."""
+    """``"saving after N cycles: 1: a %, 11: b %, ..."`` of a long-test pair (report.tables.long_pairs)."""
     rows = pair.get("saving_rows") or []
     cells = ", ".join(f"{int(r[0])}: {r[3]:.1f} %" for r in rows)
     return f"DPC-versus-VC saving 1 - E_DPC/E_VC after N working cycles ({pair['dpc']} vs {pair['vc']}): {cells}."
@@ -66,9 +68,8 @@ def add_fidelity_sections(doc: Any, out: Path, runs: Mapping[str, dict], tables:
     """Append the two sections to ``doc`` (a report ``Doc``) and their tables to ``tables``.
 
     ``runs`` maps run names (plain for the report's own reading, ``NAME@literal``
-    for the literal one) to loaded runs (:func:`pneumpc.experiments.report.load_run`).
+    for the literal one) to loaded runs (:func:`pneumpc.report.tables.load_run`).
     """
-    from pneumpc.experiments.report import Table, _fmt, _long_pairs
 
     have_lit = any(literal_name(n) in runs for n in PUBLISHED)
     main = _facts(out, runs, "")
@@ -111,11 +112,11 @@ def add_fidelity_sections(doc: Any, out: Path, runs: Mapping[str, dict], tables:
         d = runs.get(n, {}).get("metrics") if n in runs else None
         if m.get("stalled"):
             stalled.append(n)
-        lrows.append([n, "**stalled**" if m.get("stalled") else "yes", _fmt(m["rmse_mm"]),
-                      _fmt(m["msse_mm"]), _fmt(m["energy_J"]["system"]),
+        lrows.append([n, "**stalled**" if m.get("stalled") else "yes", fmt(m["rmse_mm"]),
+                      fmt(m["msse_mm"]), fmt(m["energy_J"]["system"]),
                       "".join(fl or "." for fl in m["sse_flags"])[:30],
                       "—" if d is None else ("**stalled**" if d.get("stalled") else "yes"),
-                      "—" if d is None else _fmt(d["rmse_mm"])])
+                      "—" if d is None else fmt(d["rmse_mm"])])
     doc.p(f"Under the literal reading {len(stalled)} of the {len(lrows)} published tests run here "
           f"stall{': ' + ', '.join(stalled) if stalled else ''}. " + STALL_MECHANISM)
     t = Table("literal_reading", "The published tests under the literal reading",
@@ -126,5 +127,5 @@ def add_fidelity_sections(doc: Any, out: Path, runs: Mapping[str, dict], tables:
     tables.append(t)
     doc.table(t)
     lit_runs = {n: runs[literal_name(n)] for n in PUBLISHED if literal_name(n) in runs}
-    for pr in _long_pairs(lit_runs):
+    for pr in long_pairs(lit_runs):
         doc.p("Literal reading, " + pr["headline"])

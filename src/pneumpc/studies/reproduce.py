@@ -35,8 +35,9 @@ from typing import Any, Callable, Sequence
 
 from pneumpc._version import __version__
 from pneumpc.errors import PneumpcInputError
-from pneumpc.experiments.config import ExperimentConfig, apply_overrides, config_fingerprint
-from pneumpc.experiments.records import check_writable, live_writer, move_aside, read_status
+from pneumpc.experiments.config import ExperimentConfig, apply_overrides
+from pneumpc.experiments.fingerprint import config_fingerprint
+from pneumpc.runs.records import check_writable, live_writer, move_aside, read_status
 from pneumpc.experiments.registry import FULL_SET, QUICK_OVERRIDES, QUICK_SET, get_experiment
 
 __all__ = ["reproduce", "reproduce_configs", "ReproduceSummary"]
@@ -56,7 +57,7 @@ class ReproduceSummary:
     wall_time_s : float
         Wall-clock time of the whole reproduction [s].
     report : dict
-        Paths written by :func:`pneumpc.experiments.report.build_report`.
+        Paths written by :func:`pneumpc.report.build.build_report`.
     """
 
     out_dir: Path
@@ -83,7 +84,7 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
     import dataclasses
 
     from pneumpc.experiments.fidelity import PUBLISHED
-    from pneumpc.experiments.fidelity_report import literal_name
+    from pneumpc.report.fidelity import literal_name
 
     chosen = list(names) if names else list(QUICK_SET if quick else FULL_SET)
 
@@ -109,8 +110,8 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
             if cfg.name in PUBLISHED:
                 out.append(dataclasses.replace(make(cfg.name, "literal"), name=literal_name(cfg.name)))
     if not quick and not names:
-        # the report's payload-robustness runs (SPEC 14, experiments/comparison.py)
-        from pneumpc.experiments.comparison import payload_configs
+        # the report's payload-robustness runs (SPEC 14, report/comparison.py)
+        from pneumpc.report.comparison import payload_configs
 
         pl = payload_configs()
         if variant is not None:
@@ -137,7 +138,7 @@ def _init_worker(q: Any) -> None:
 def _worker(cfg: ExperimentConfig, run_dir: str, force: bool, csv: bool,
             simulate: Callable[..., Any] | None) -> tuple[str, str, str]:
     """Run one experiment in a worker; returns (name, status, message)."""
-    from pneumpc.experiments.runner import run_experiment
+    from pneumpc.runs.runner import run_experiment
 
     last = [0]
 
@@ -201,12 +202,12 @@ def reproduce(
     """
     from tqdm import tqdm
 
-    from pneumpc.experiments.report import build_report
+    from pneumpc.report.build import build_report
 
     t0 = time.perf_counter()
     out = check_writable(out_dir)
     if variant is not None:
-        from pneumpc.experiments.variants import variant_values
+        from pneumpc.experiments.config import variant_values
 
         variant_values(variant)  # an unknown variant is an error before anything runs
     configs = reproduce_configs(quick, names, variant, params_file)
@@ -313,10 +314,10 @@ def reproduce(
         if interrupted:
             info["interrupted"] = "yes: the report shows what had finished"
         try:
-            from pneumpc.experiments.comparison import is_payload
+            from pneumpc.report.comparison import is_payload
 
             # payload runs are read by the comparison section, not listed as experiments
-            from pneumpc.experiments.fidelity_report import LITERAL_SUFFIX
+            from pneumpc.report.fidelity import LITERAL_SUFFIX
 
             if params_file is not None:
                 info["rig parameters"] = (f"{params_file} ({_param_changes(configs[0].params)})"
@@ -336,7 +337,7 @@ def reproduce(
 
 def _run_inline(cfg: ExperimentConfig, out: Path, force: bool, csv: bool, bar: Any,
                 simulate: Callable[..., Any] | None) -> tuple[str, str, str]:
-    from pneumpc.experiments.runner import run_experiment
+    from pneumpc.runs.runner import run_experiment
 
     last = [0]
 
