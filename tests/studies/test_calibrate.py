@@ -13,7 +13,7 @@ from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.fidelity import count_cells, published_rows, score_cells
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.runner import simulate_experiment
+from pneumpc.runs.runner import simulate_experiment
 from pneumpc.studies.calibrate import (
     MOTOR_FIT_TABLE, STALL_LOSS, load_calibration, motor_fit, score_trial,
 )

@@ -129,7 +129,7 @@ def calibrate_cmd(calibration_file: Path, out: Path, trials: int, from_variant: 
     if from_variant is not None:
         from pneumpc.experiments.config import apply_overrides
         from pneumpc.experiments.registry import get_experiment
-        from pneumpc.experiments.variants import get_key
+        from pneumpc.experiments.config import get_key
 
         cfg = apply_overrides(get_experiment(spec.tests[0]), {"variant": from_variant})
         baseline = {k: get_key(cfg, k) for k in [*spec.search, *spec.motor]}

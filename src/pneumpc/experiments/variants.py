@@ -6,29 +6,31 @@ delay stacks on the pump's ARX delay, the form of the pump model inside the
 prediction, dead volumes, payload, leak, noise. The **literal** reading
 takes the printed text at its word (the state of pneumpc 0.1.0); on the twin
 five of the six published DPC settings then stall, which the rig never did
-(SPEC 11). The **rig** reading is the configuration chosen by the fidelity
-study (``studies/fidelity.toml``, ``docs/fidelity.md``) so that the
-published settings behave as they did on the rig. Every key it changes, and
-the source text it rests on, is listed in :data:`RIG_CHANGES` and recorded in
-``docs/decisions.md`` (D-V entries). The published weights and horizons are
+(SPEC 11). The **rig-0.2** reading (pneumpc 0.2's default) changes the
+prediction so the published settings move, chosen by the fidelity study
+(``studies/fidelity.toml``; D-V entries in ``docs/decisions.md``). The
+**rig** reading (the default since 0.3) is the twin calibrated on every
+published short-test number (SPEC 16; ``studies/calibrate.toml``,
+``docs/fidelity.md``; D-K entries). The published weights and horizons are
 never changed by a variant.
 
-A variant is a bundle of ordinary configuration keys: ``variant = "rig"``
-sets each key of :data:`RIG_CHANGES` to its rig value, ``variant =
-"literal"`` sets the same keys to the literal (0.1.0 default) values. It is
-applied before every other key (so ``--variant literal --set KEY=VALUE``
-changes the literal reading), and it is an ordinary key of studies.
+A variant is a bundle of ordinary configuration keys (:data:`READINGS`):
+every variant sets every key of :data:`VARIANT_KEYS`, to its own value or,
+where it lists none, to the literal (0.1.0 default) value. It is applied
+before every other key (so ``--variant literal --set KEY=VALUE`` changes
+the literal reading), and it is an ordinary key of studies.
+
+This module is data only (DESIGN 2: no import circle); the functions that
+apply a variant, :func:`pneumpc.experiments.config.apply_variant` and
+:func:`~pneumpc.experiments.config.variant_values`, live with the configuration.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Mapping
 
-from pneumpc.errors import PneumpcConfigError
-
 __all__ = ["VARIANTS", "DEFAULT_VARIANT", "RIG_CHANGES", "RIG_02_CHANGES", "CALIBRATED_CHANGES",
-           "READINGS", "VARIANT_KEYS", "apply_variant", "variant_values", "get_key"]
+           "READINGS", "VARIANT_KEYS"]
 
 #: the variants, in the order the report shows them
 VARIANTS: tuple[str, ...] = ("rig", "rig-0.2", "literal")
@@ -93,47 +95,3 @@ READINGS: Mapping[str, Mapping[str, Any]] = {
 VARIANT_KEYS: tuple[str, ...] = tuple(dict.fromkeys(k for r in READINGS.values() for k in r))
 #: 0.2 name kept for scripts: the keys of the 0.2 rig reading
 RIG_CHANGES = RIG_02_CHANGES
-
-
-def get_key(cfg: Any, key: str) -> Any:
-    """The value of the dotted configuration ``key`` in ``cfg`` (an ExperimentConfig)."""
-    parts = key.split(".")
-    if parts[0] in ("params", "model"):
-        node: Any = cfg.params
-        if parts[0] == "model":
-            node = cfg.model_params
-        for p in parts[1:]:
-            node = getattr(node, p)
-        return node
-    node = cfg
-    for p in parts:
-        node = getattr(node, p)
-    return node
-
-
-def variant_values(name: str) -> dict[str, Any]:
-    """The keys a variant sets and their values (literal: the pneumpc 0.1.0 defaults)."""
-    if name not in VARIANTS:
-        raise PneumpcConfigError(
-            f"variant = {name!r} is unknown; choose one of {', '.join(map(repr, VARIANTS))} "
-            "(SPEC 10.2, 16: 'rig' is the twin calibrated on the published short tests, 'rig-0.2' "
-            "the 0.2 reading, 'literal' the printed reading)")
-    from pneumpc.control.config import DVMPCConfig
-    from pneumpc.experiments.config import ExperimentConfig
-
-    base = ExperimentConfig("literal", "DPC", "", 2, DVMPCConfig())
-    literal = {k: get_key(base, k) for k in VARIANT_KEYS}
-    return {**literal, **READINGS.get(name, {})}
-
-
-def apply_variant(cfg: Any, name: Any) -> Any:
-    """``cfg`` with every key of variant ``name`` set, and ``cfg.variant = name``."""
-    from pneumpc.experiments.config import _apply_one
-
-    if not isinstance(name, str):
-        raise PneumpcConfigError(f"variant = {name!r} must be a string: 'rig', 'rig-0.2' or 'literal'")
-    for key, value in variant_values(name).items():
-        if key.startswith("controller.") and not hasattr(cfg.controller, key.split(".", 1)[1]):
-            continue  # a prediction-model key; the baselines (SPEC 14) predict nothing
-        cfg = _apply_one(cfg, key, value)
-    return dataclasses.replace(cfg, variant=name)

@@ -59,10 +59,9 @@ import pandas as pd
 
 from pneumpc.data import short_tests
 from pneumpc.errors import PneumpcConfigError
-from pneumpc.experiments.config import apply_overrides, read_toml
+from pneumpc.experiments.config import apply_overrides, get_key, read_toml
 from pneumpc.experiments.fidelity import SHORT_TESTS, median_metrics, score_cells, twin_value
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.experiments.variants import get_key
 from pneumpc.studies.engine import (
     RUNS, STUDY_JSON, RunTask, dask_client, execute, prepare_study_dir, read_run, warm_numba, write_table,
 )
