@@ -130,9 +130,7 @@ def legacy_simulate_closed_loop(
         # speed histories and the pump switch it predicts as committed over the first d
         # samples then match the plant's delay line (D-C2)
         observe = getattr(controller, "observe", None)
-        pre = supervisor.precharge(plant, meas, on_command=observe)
-        meas = pre.measurement
-        init_time, init_energy = pre.time_s, pre.energy_J
+        meas, init_time, init_energy = _legacy_precharge(supervisor, plant, meas, observe)
         supervisor.reset(False)
     e0 = plant.energy()
     t_offset = plant.time
@@ -190,3 +188,24 @@ def legacy_simulate_closed_loop(
         data=data, circuit=circuit, Ts=Ts, init_time_s=init_time, init_energy_J=init_energy,
         energy_J={k: e_end[k] - e0[k] for k in e_end}, config=cfg,
     )
+
+
+def _legacy_precharge(supervisor, plant, meas, on_command):
+    """The removed ``TankSupervisor.precharge`` of 0.2, verbatim (the second pre-charge loop
+    that ControlLoop replaced): M1 and the pump on until the measured tank pressure reaches
+    ``precharge_Pa``; returns ``(measurement, time_s, energy_J)``."""
+    from pneumpc.errors import SimulationError
+
+    Ts = plant.params.timing.Ts
+    e0 = plant.energy()["system"]
+    steps = 0
+    limit = int(round(supervisor.max_precharge_s / Ts))
+    while not (meas.pt >= supervisor.tank.precharge_Pa):
+        if steps >= limit:
+            raise SimulationError("tank pre-charge did not reach its target", last_good_state=meas)
+        if on_command is not None:
+            on_command(meas, 1, True)
+        meas = plant.step(1, True)
+        steps += 1
+    supervisor.pump_on = False
+    return meas, round(steps * Ts, 9), plant.energy()["system"] - e0

@@ -141,6 +141,82 @@ def test_state_machine_precharge_then_track_then_done():
         loop.decide(high)
 
 
+def test_tracking_started_marks_only_the_first_tracking_sample():
+    ctrl = _Fixed()
+    loop = ControlLoop(ctrl, lambda t: 0.01 + 0 * t, n_steps=3, Ts=0.01, circuit="VC")
+    loop.start()
+    low = Measurement(0.0, 0.0, 1e5, 1e5, 1.5e5, 0.0, 0.0)
+    high = Measurement(0.0, 0.0, 1e5, 1e5, 2.1e5, 0.0, 0.0)
+    flags = [loop.decide(low).tracking_started, loop.decide(low).tracking_started]
+    flags += [loop.decide(high).tracking_started, loop.decide(high).tracking_started]
+    assert flags == [False, False, True, False]
+    # a safe sample at the first tracking sample is the start of tracking too (rig loop)
+    dpc = ControlLoop(_Fixed(), lambda t: 0.0 * t, n_steps=2, Ts=0.01, circuit="DPC")
+    dpc.start()
+    s = dpc.safe_command(None, "I/O error")
+    assert s.tracking_started and s.k == 0
+    assert not dpc.decide(high).tracking_started
+
+
+def test_run_precharge_is_the_decide_rule_in_virtual_time():
+    """run_precharge steps until the tank reads its target and leaves the loop tracking;
+    the same measurements through decide() give the same pre-charge samples."""
+    pts = iter([1.0e5, 1.4e5, 1.9e5, 2.0e5, 2.3e5])
+    loop = ControlLoop(_Fixed(), lambda t: 0.0 * t, n_steps=2, Ts=0.01, circuit="VC")
+    loop.start()
+    applied = []
+
+    def step(mode, pump_on):
+        applied.append((mode, pump_on))
+        return Measurement(0.0, 0.0, 1e5, 1e5, next(pts), 0.0, 0.0)
+
+    m = loop.run_precharge(Measurement(0.0, 0.0, 1e5, 1e5, 0.9e5, 0.0, 0.0), step)
+    assert m.pt == 2.0e5 and applied == [(1, True)] * 4
+    assert loop.phase == "track" and loop.precharge_steps == 4 and loop.precharge_time_s == 0.04
+    assert loop.supervisor.pump_on is False
+    assert loop.run_precharge(m, step) is m and len(applied) == 4   # nothing left to pre-charge
+    # the same readings through decide(): four pre-charge commands, then tracking
+    ref = ControlLoop(_Fixed(), lambda t: 0.0 * t, n_steps=2, Ts=0.01, circuit="VC")
+    ref.start()
+    phases = [ref.decide(Measurement(0.0, 0.0, 1e5, 1e5, pt, 0.0, 0.0)).phase
+              for pt in (0.9e5, 1.0e5, 1.4e5, 1.9e5, 2.0e5)]
+    assert phases == ["precharge"] * 4 + ["track"]
+
+
+def test_run_precharge_gives_up_after_max_precharge_s():
+    from pneumpc.control import TankSupervisor
+    from pneumpc.errors import SimulationError
+
+    loop = ControlLoop(_Fixed(), lambda t: 0.0 * t, n_steps=2, Ts=0.01, circuit="VC",
+                       supervisor=TankSupervisor(max_precharge_s=0.05))
+    loop.start()
+    m = Measurement(0.0, 0.0, 1e5, 1e5, 1e5, 0.0, 0.0)
+    with pytest.raises(SimulationError, match="within 0.05 s"):
+        loop.run_precharge(m, lambda mode, pump: m)
+    assert loop.precharge_steps == 5
+
+
+def test_default_supervisor_uses_the_given_thresholds():
+    import dataclasses
+
+    tank = dataclasses.replace(DEFAULT_PARAMS.tank, precharge_Pa=140e3)
+    loop = ControlLoop(_Fixed(), lambda t: 0.0 * t, n_steps=2, Ts=0.01, circuit="VC", tank=tank)
+    assert loop.supervisor.tank.precharge_Pa == 140e3
+    assert ControlLoop(_Fixed(), [0.0], n_steps=1, Ts=0.01,
+                       circuit="VC").supervisor.tank == DEFAULT_PARAMS.tank
+
+
+def test_one_sample_count_rule():
+    from pneumpc.errors import PneumpcConfigError
+    from pneumpc.loop import n_samples
+
+    assert n_samples(7.5, 0.01) == 751 and n_samples(88.5, 0.01) == 8851
+    assert get_experiment("PTest5").n_steps == n_samples(7.5, 0.01)
+    for bad in (0.0, -1.0, math.nan, math.inf, True, "7.5"):
+        with pytest.raises(PneumpcConfigError, match="duration_s"):
+            n_samples(bad, 0.01)
+
+
 def test_stuck_position_is_detected_and_clears_when_the_reading_moves():
     det = StuckSensorDetector("DPC", DEFAULT_PARAMS, d=2)
     det.reset()
@@ -184,3 +260,15 @@ def test_loop_with_detector_commands_m1_on_a_stuck_sensor():
     assert all(c.fallback == "" for c in cmds[:55])
     assert cmds[-1].fallback.startswith("stuck sensor: y frozen")
     assert cmds[-1].mode == 1 and cmds[-1].info is None and cmds[-1].outputs.off
+
+
+def test_simulate_closed_loop_counts_samples_by_the_one_rule():
+    from pneumpc.loop import HoldController, n_samples
+    from pneumpc.plant import make_plant
+
+    plant = make_plant("DPC", DEFAULT_PARAMS)
+    r = simulate_closed_loop(plant, HoldController("DPC", 0.01), [0.05], duration_s=0.05,
+                             warmup=False)
+    assert r.n_steps == n_samples(0.05, 0.01) == 6
+    assert r.data["t_s"][-1] == pytest.approx(0.05)
+    assert set(r.data["mode"]) == {1} and np.all(r.data["fallback"] == "")

@@ -18,9 +18,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from pneumpc.errors import PneumpcConfigError, PneumpcInputError
+from pneumpc.errors import PneumpcConfigError
+from pneumpc.loop import ControlLoop, n_samples
 
-__all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS", "check_pairing", "result_config"]
+__all__ = ["simulate_closed_loop", "ClosedLoopResult", "COLUMNS", "check_pairing", "result_config",
+           "sample_row", "RowTable", "make_result", "energy_totals", "INT_COLUMNS"]
 
 #: columns of :meth:`ClosedLoopResult.to_pandas`, in order (units in the names; SI)
 COLUMNS: tuple[str, ...] = (
@@ -28,7 +30,6 @@ COLUMNS: tuple[str, ...] = (
     "n_a_rpm", "n_b_rpm", "mode", "pump_on", "e_pump_J", "e_valve_J", "e_system_J",
     "solve_ms", "fallback", "proven_optimal", "solve_gap",
 )
-_INT_COLS = ("mode", "pump_on")
 
 
 @dataclass
@@ -134,11 +135,13 @@ def simulate_closed_loop(
         over a NumPy array), or ``yd`` sampled at Ts (the last value holds
         beyond its end).
     duration_s, n_steps : float or int
-        Length of the tracking phase: exactly one of them; ``n_steps =
-        round(duration_s / Ts)`` samples (750 for the 7.5 s standard test).
+        Length of the tracking phase: exactly one of them; ``duration_s`` [s]
+        gives :func:`pneumpc.loop.n_samples` ``= round(duration_s / Ts) + 1``
+        samples, the sample at the end time included (751 for the 7.5 s
+        standard test, as ``pneumpc run``; D-E2, D-L1).
     supervisor : TankSupervisor, optional
-        VC pre-charge and pump hysteresis; the default one (SPEC 1) when
-        None and the plant is VC. Ignored for DPC.
+        VC pre-charge and pump hysteresis; the default one (SPEC 1, with
+        ``plant.params.tank``) when None and the plant is VC. Ignored for DPC.
     on_sample : callable, optional
         Called with each row (a dict with the keys of :data:`COLUMNS`).
     progress : bool or callable, optional
@@ -160,26 +163,19 @@ def simulate_closed_loop(
         Neither or both of ``duration_s`` / ``n_steps``; a controller for the
         other circuit; plant and controller with different ``Ts``.
     """
-    from pneumpc.control.supervisor import TankSupervisor
-    from pneumpc.loop import ControlLoop
-
     Ts = float(plant.params.timing.Ts)
     if (duration_s is None) == (n_steps is None):
         raise PneumpcConfigError("give exactly one of duration_s [s] or n_steps (samples)")
     if n_steps is None:
-        if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
-            raise PneumpcConfigError(f"duration_s = {duration_s!r} must be a number > 0")
-        n_steps = int(round(duration_s / Ts))
+        n_steps = n_samples(duration_s, Ts)
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise PneumpcConfigError(f"n_steps = {n_steps!r} must be an integer >= 1")
     n_steps = int(n_steps)
     circuit = str(getattr(plant, "circuit", ""))
     check_pairing(controller, circuit, Ts)
     is_vc = circuit == "VC"
-    if is_vc and supervisor is None:
-        supervisor = TankSupervisor(plant.params.tank)
     loop = ControlLoop(controller, setpoint, n_steps=n_steps, Ts=Ts, circuit=circuit,
-                       supervisor=supervisor)
+                       supervisor=supervisor, tank=plant.params.tank)
 
     if warmup:
         loop.warmup()
@@ -188,12 +184,9 @@ def simulate_closed_loop(
 
     init_time, init_energy = 0.0, 0.0
     e_pre = plant.energy()["system"] if is_vc else 0.0
-    cmd = loop.decide(meas)
-    while cmd.phase == "precharge":
-        # M1 with the pump on until the measured tank pressure reaches the target; the
-        # controller is shown each command (ControlLoop, D-C2)
-        meas = plant.step(cmd.mode, cmd.pump_on)
-        cmd = loop.decide(meas)
+    # VC: M1 with the pump on until the measured tank pressure reaches the target; the
+    # controller is shown each command (ControlLoop, D-C2)
+    meas = loop.run_precharge(meas, plant.step)
     if is_vc:
         init_time, init_energy = loop.precharge_time_s, plant.energy()["system"] - e_pre
         if on_precharge is not None:
@@ -201,49 +194,125 @@ def simulate_closed_loop(
     e0 = plant.energy()
     t_offset = plant.time
 
-    cols: dict[str, list] = {c: [] for c in COLUMNS}
+    rows = RowTable()
     bar = None
     if progress is True:
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="sample", desc=f"{circuit} closed loop")
-    for k in range(n_steps):
-        if k > 0:
-            cmd = loop.decide(meas)
-        mode, pump_on, info = cmd.mode, cmd.pump_on, cmd.info
+    while not loop.done:
+        cmd = loop.decide(meas)
         truth = plant.true_state()
-        e = plant.energy()
-        row = {
-            "t_s": k * Ts, "yd_m": cmd.yd, "y_m": float(meas.y),
-            "y_true_m": float(truth["y"]), "v_true_m_s": float(truth["v"]),
-            "pa_Pa": float(meas.pa), "pb_Pa": float(meas.pb),
-            "pt_Pa": float(meas.pt) if is_vc else math.nan,
-            "n_a_rpm": float(meas.n_a), "n_b_rpm": float(meas.n_b),
-            "mode": mode, "pump_on": int(pump_on),
-            "e_pump_J": e["pump"] - e0["pump"], "e_valve_J": e["valve"] - e0["valve"],
-            "e_system_J": e["system"] - e0["system"],
-            "solve_ms": float(getattr(info, "solve_ms", math.nan)),
-            "fallback": str(getattr(info, "fallback", "")),
-            **solve_flags(info),
-        }
-        for c in COLUMNS:
-            cols[c].append(row[c])
+        row = sample_row(cmd, meas, Ts=Ts, is_vc=is_vc, y_true=truth["y"], v_true=truth["v"],
+                         energy=plant.energy(), energy0=e0)
+        rows.add(row)
         if on_sample is not None:
             on_sample(row)
-        meas = plant.step(mode, pump_on)
+        meas = plant.step(cmd.mode, cmd.pump_on)
         if bar is not None:
             bar.update(1)
         elif callable(progress):
-            progress(k + 1, n_steps)
+            progress(cmd.k + 1, n_steps)
     if bar is not None:
         bar.close()
     e_end = plant.energy()
-    data = {c: np.asarray(cols[c], dtype=np.int64 if c in _INT_COLS else
-                          (str if c == "fallback" else np.float64)) for c in COLUMNS}
+    return make_result(rows.arrays(), controller, circuit=circuit, Ts=Ts, n_steps=n_steps,
+                       init_time_s=init_time, init_energy_J=init_energy,
+                       energy_J={k: e_end[k] - e0[k] for k in e_end}, t_offset=t_offset)
+
+
+#: integer columns of a record (the rig loop adds rig_k and overrun)
+INT_COLUMNS = ("mode", "pump_on", "rig_k", "overrun")
+
+
+def energy_totals(energy: dict[str, float]) -> dict[str, float]:
+    """``pump``, ``valve`` and ``system`` [J] of an energy dict: as given when it has them
+    (``plant.energy()``), else summed from the components ``pump_A``, ``pump_B``, ``CV1``,
+    ``CV2``, ``EV1``, ``EV2`` (a rig reading); NaN when empty (no reading yet)."""
+    if not energy:
+        return {"pump": math.nan, "valve": math.nan, "system": math.nan}
+    if "system" in energy:
+        return {k: float(energy[k]) for k in ("pump", "valve", "system")}
+    pump = energy.get("pump_A", math.nan) + energy.get("pump_B", math.nan)
+    valve = sum(energy.get(k, math.nan) for k in ("CV1", "CV2", "EV1", "EV2"))
+    return {"pump": pump, "valve": valve, "system": pump + valve}
+
+
+def sample_row(cmd: Any, meas: Any, *, Ts: float, is_vc: bool, y_true: float, v_true: float,
+               energy: dict[str, float], energy0: dict[str, float]) -> dict[str, Any]:
+    """The record row of one tracking sample (the keys of :data:`COLUMNS`; SI units).
+
+    The one row builder of every driver (closed loop, rig loop; DESIGN 1).
+
+    Parameters
+    ----------
+    cmd : pneumpc.loop.Command
+        The command of the sample (``k``, ``yd``, mode, pump switch, solve info).
+    meas : Measurement or None
+        The reading at ``t_k`` (None: no reading, every sensor column NaN).
+    Ts : float
+        Sample period [s]; ``t_s = k Ts``.
+    is_vc : bool
+        VC circuit (``pt_Pa`` recorded; NaN for DPC).
+    y_true, v_true : float
+        True position [m] and velocity [m/s] (NaN when unknown).
+    energy, energy0 : dict
+        Energy now and at the start of tracking [J] (see :func:`energy_totals`).
+    """
+    nan = math.nan
+    e, e0 = energy_totals(energy), energy_totals(energy0)
+    info = cmd.info
+    m = meas
+    return {
+        "t_s": cmd.k * Ts, "yd_m": cmd.yd, "y_m": float(m.y) if m else nan,
+        "y_true_m": float(y_true), "v_true_m_s": float(v_true),
+        "pa_Pa": float(m.pa) if m else nan, "pb_Pa": float(m.pb) if m else nan,
+        "pt_Pa": float(m.pt) if (m and is_vc) else nan,
+        "n_a_rpm": float(m.n_a) if m else nan, "n_b_rpm": float(m.n_b) if m else nan,
+        "mode": int(cmd.mode), "pump_on": int(cmd.pump_on),
+        "e_pump_J": e["pump"] - e0["pump"], "e_valve_J": e["valve"] - e0["valve"],
+        "e_system_J": e["system"] - e0["system"],
+        "solve_ms": float(getattr(info, "solve_ms", nan)) if info is not None else nan,
+        "fallback": cmd.reason,
+        **solve_flags(info),
+    }
+
+
+class RowTable:
+    """Rows of a record collected column by column; :meth:`arrays` gives typed arrays."""
+
+    def __init__(self, columns: Sequence[str] = COLUMNS) -> None:
+        self.columns = tuple(columns)
+        self.cols: dict[str, list] = {c: [] for c in self.columns}
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Append one row (a dict with at least :attr:`columns`)."""
+        for c in self.columns:
+            self.cols[c].append(row[c])
+
+    def __len__(self) -> int:
+        return len(self.cols[self.columns[0]])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """One array per column: int64 for :data:`INT_COLUMNS`, str for ``fallback``,
+        float64 otherwise."""
+        return {c: np.asarray(v, dtype=np.int64 if c in INT_COLUMNS else
+                              (str if c == "fallback" else np.float64))
+                for c, v in self.cols.items()}
+
+
+def make_result(data: dict[str, np.ndarray], controller: Any, *, circuit: str, Ts: float,
+                n_steps: int, init_time_s: float, init_energy_J: float,
+                energy_J: dict[str, float], t_offset: float) -> ClosedLoopResult:
+    """The :class:`ClosedLoopResult` of a record (the one assembly of every driver).
+
+    ``data`` holds :data:`COLUMNS` and any extra columns (kept); ``init_*`` are the VC
+    pre-charge time [s] and energy [J]; ``energy_J`` the tracking energy [J];
+    ``t_offset`` the plant time at the first tracking sample [s].
+    """
     return ClosedLoopResult(
-        data=data, circuit=circuit, Ts=Ts, init_time_s=init_time, init_energy_J=init_energy,
-        energy_J={k: e_end[k] - e0[k] for k in e_end},
-        config=result_config(controller, circuit, n_steps, Ts, t_offset),
+        data=data, circuit=circuit, Ts=Ts, init_time_s=init_time_s, init_energy_J=init_energy_J,
+        energy_J=energy_J, config=result_config(controller, circuit, n_steps, Ts, t_offset),
     )
 
 

@@ -32,29 +32,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pneumpc.loop import ControlLoop
+from pneumpc.loop import ControlLoop, HoldController, n_samples
 
 __all__ = ["PneumaticEnv", "ENV_IDS"]
 
 ENV_IDS = ("pneumpc/DPC-v0", "pneumpc/VC-v0")
 _REFERENCE = {"DPC": "PTest5-Nm5", "VC": "VTest6"}
-
-
-class _Agent:
-    """The agent in the controller's seat (:class:`pneumpc.loop.Controller` protocol)."""
-
-    def __init__(self, circuit: str, Ts: float) -> None:
-        self.circuit = circuit
-        self.Ts = Ts
-        self.window_length = 1
-        self.next_mode = 1
-        self.last_solve = None
-
-    def reset(self) -> None:
-        self.next_mode = 1
-
-    def step(self, meas: Any, window: Any, pump_on: bool = False) -> int:
-        return self.next_mode
 
 
 class PneumaticEnv(gym.Env):
@@ -116,7 +99,7 @@ class PneumaticEnv(gym.Env):
             n = self.cfg.n_patterns
             return (lambda t: standard_setpoint(t, n)), self.cfg.n_steps
         g = self.cfg.params.geometry
-        n_steps = int(round(self.duration_s / self.Ts)) + 1
+        n_steps = n_samples(self.duration_s, self.Ts)
         per = int(round(1.5 / self.Ts))
         levels = self.np_random.uniform(g.y_min + 0.01, g.y_max - 0.01,
                                         size=n_steps // per + 2)
@@ -139,16 +122,13 @@ class PneumaticEnv(gym.Env):
         plant, _, supervisor, _ = make_parts(self.cfg)
         self.plant = plant
         setpoint, n_steps = self._setpoint()
-        self.agent = _Agent(self.circuit, self.Ts)
+        self.agent = HoldController(self.circuit, self.Ts)   # the agent in the controller's seat
         self.loop = ControlLoop(self.agent, setpoint, n_steps=n_steps, Ts=self.Ts,
                                 circuit=self.circuit, supervisor=supervisor)
         noise_seed = int(self.np_random.integers(2 ** 31)) if seed is not None else self.cfg.seed
         self.meas = plant.reset(seed=noise_seed) if seed is not None else plant.reset()
         self.loop.start()
-        sup = self.loop.supervisor
-        while self.loop.phase == "precharge" and not (self.meas.pt >= sup.tank.precharge_Pa):
-            cmd = self.loop.decide(self.meas)           # M1, pump on: the circuit's pre-charge
-            self.meas = plant.step(cmd.mode, cmd.pump_on)
+        self.meas = self.loop.run_precharge(self.meas, plant.step)  # M1, pump on: the circuit's
         self.e0 = plant.energy()
         self._e_prev = self.e0["system"]
         info = {"precharge_s": self.loop.precharge_time_s, "t_s": 0.0}

@@ -34,14 +34,34 @@ from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from pneumpc.control.supervisor import TankSupervisor
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
+from pneumpc.models import static_friction
 from pneumpc.signals import OUTPUTS_OFF, Measurement, Outputs, outputs_for_mode
 
 __all__ = ["Controller", "ControlLoop", "Command", "StuckSensorDetector", "setpoint_windows",
-           "PHASES"]
+           "PHASES", "n_samples", "HoldController"]
 
 #: states of :class:`ControlLoop`
 PHASES = ("idle", "precharge", "track", "done")
+
+
+def n_samples(duration_s: float, Ts: float) -> int:
+    """Samples of a record that lasts ``duration_s`` [s] at period ``Ts`` [s]:
+    ``round(duration_s / Ts) + 1``, so the sample at the end time is in it (D-E2, D-L1).
+
+    The one counting rule of every driver (the simulated closed loop, the
+    rig loop, the Gymnasium episodes, the experiment configurations).
+
+    Raises
+    ------
+    PneumpcConfigError
+        ``duration_s`` not a finite number > 0.
+    """
+    if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float, np.floating)) \
+            or not math.isfinite(duration_s) or duration_s <= 0:
+        raise PneumpcConfigError(f"duration_s = {duration_s!r} must be a number of seconds > 0")
+    return int(round(float(duration_s) / float(Ts))) + 1
 
 
 @runtime_checkable
@@ -113,6 +133,10 @@ class Command:
     fallback : str
         Why the loop (not the controller) commanded M1: a stuck sensor; ""
         otherwise. The controller's own reasons are in ``info.fallback``.
+    tracking_started : bool
+        True on the first tracking sample (``phase == "track"`` and ``k == 0``),
+        the one test every driver uses for the pre-charge -> tracking switch
+        (the tracking clock and energy start there).
     """
 
     outputs: Outputs
@@ -123,6 +147,7 @@ class Command:
     yd: float = math.nan
     info: Any = None
     fallback: str = ""
+    tracking_started: bool = False
 
     @property
     def reason(self) -> str:
@@ -196,8 +221,6 @@ class StuckSensorDetector:
     def __init__(self, circuit: str, params: Any, d: int, *, n_pressure: int = 10,
                  n_position: int = 30, force_factor: float = 3.0,
                  stop_margin_m: float = 2e-3) -> None:
-        from pneumpc.models import static_friction
-
         g = params.geometry
         self.circuit = circuit
         self.d = int(d)
@@ -272,6 +295,36 @@ class StuckSensorDetector:
             self._modes.pop(0)
 
 
+class HoldController:
+    """A controller that commands one fixed mode (M1 unless told), for drivers that choose
+    the mode themselves: the Gymnasium agent sets :attr:`next_mode` before each sample,
+    a replay only needs the loop's pre-charge (:class:`Controller` protocol).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    Ts : float
+        Sample period [s].
+    """
+
+    window_length = 1
+
+    def __init__(self, circuit: str, Ts: float) -> None:
+        self.circuit = circuit
+        self.Ts = float(Ts)
+        self.next_mode = 1
+        self.last_solve = None
+
+    def reset(self) -> None:
+        """Back to M1."""
+        self.next_mode = 1
+
+    def step(self, meas: Any, setpoint_window: Any, pump_on: bool = False) -> int:
+        """The mode set in :attr:`next_mode`."""
+        return self.next_mode
+
+
 class ControlLoop:
     """A controller, the VC supervisor and a precomputed setpoint, one sample at a time.
 
@@ -288,13 +341,16 @@ class ControlLoop:
     circuit : str
         "DPC" or "VC".
     supervisor : TankSupervisor, optional
-        VC pre-charge thresholds and hysteresis (the default one when None
-        and the circuit is VC; unused for DPC).
+        VC pre-charge thresholds and hysteresis. When None and the circuit
+        is VC: the one default, ``TankSupervisor(tank)``. Unused for DPC.
     detector : StuckSensorDetector, optional
         If given, a stuck sensor makes the loop command M1 (and show it to
         the controller with ``observe``) with the reason in
         :attr:`Command.fallback`. The rig loop uses one; the simulated closed
         loop does not (its sensors cannot stick).
+    tank : pneumpc.params.TankThresholds, optional
+        Thresholds of the default supervisor [Pa] (the rig's, e.g.
+        ``plant.params.tank``; the default parameters' when None).
 
     Raises
     ------
@@ -304,7 +360,7 @@ class ControlLoop:
 
     def __init__(self, controller: Controller, setpoint: Any, *, n_steps: int, Ts: float,
                  circuit: str, supervisor: Any = None,
-                 detector: StuckSensorDetector | None = None) -> None:
+                 detector: StuckSensorDetector | None = None, tank: Any = None) -> None:
         if circuit not in ("DPC", "VC"):
             raise PneumpcConfigError(f"circuit = {circuit!r} must be 'DPC' or 'VC'")
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
@@ -315,9 +371,7 @@ class ControlLoop:
         self.n_steps = int(n_steps)
         self.is_vc = circuit == "VC"
         if self.is_vc and supervisor is None:
-            from pneumpc.control.supervisor import TankSupervisor
-
-            supervisor = TankSupervisor()
+            supervisor = TankSupervisor() if tank is None else TankSupervisor(tank)
         self.supervisor = supervisor if self.is_vc else None
         self.window_length = int(controller.window_length)
         self.windows = setpoint_windows(setpoint, self.n_steps, self.window_length, self.Ts)
@@ -358,6 +412,59 @@ class ControlLoop:
         """Pre-charge duration so far [s] (whole samples, rounded to 1 ns)."""
         return round(self.precharge_steps * self.Ts, 9)
 
+    def precharge_step(self, meas: Measurement) -> Command | None:
+        """The pre-charge command for ``meas`` (M1, pump on), or None once there is none.
+
+        The one pre-charge rule (SPEC 1, DESIGN 1): while the *measured* tank
+        pressure is below ``tank.precharge_Pa`` the loop commands M1 with the
+        pump on and shows it to the controller (``observe``, D-C2); at the
+        target it switches the pump off, enters tracking and returns None.
+        None also outside the pre-charge phase (DPC, or tracking already).
+
+        Raises
+        ------
+        SimulationError
+            The target was not reached within ``supervisor.max_precharge_s``.
+        """
+        if self.phase != "precharge":
+            return None
+        sup = self.supervisor
+        if sup.charged(meas.pt):
+            sup.pump_on = False
+            sup.reset(False)
+            self.phase = "track"
+            return None
+        if self.precharge_steps >= self._limit:
+            raise SimulationError(
+                f"tank pre-charge did not reach {sup.tank.precharge_Pa / 1e3:g} kPa within "
+                f"{sup.max_precharge_s:g} s (last measured {meas.pt / 1e3:.1f} kPa); check "
+                f"the pump parameters or raise max_precharge_s",
+                last_good_state=meas,
+            )
+        if self._observe is not None:
+            self._observe(meas, 1, True)
+        if self.detector is not None:
+            self.detector.update(meas)
+            self.detector.commanded(1, True)
+        k = self.precharge_steps
+        self.precharge_steps += 1
+        return Command(outputs_for_mode("VC", 1, True), 1, True, "precharge", k)
+
+    def run_precharge(self, meas: Measurement,
+                      step: Callable[[int, bool], Measurement]) -> Measurement:
+        """Drive the whole pre-charge in virtual time; the measurement tracking starts from.
+
+        ``step(mode, pump_on)`` applies a command for one period and returns
+        the next measurement (``plant.step``). A no-op for DPC. The simulated
+        closed loop, the Gymnasium reset and the twin replay use it; the rig
+        loop calls :meth:`decide` per deadline instead (same rule).
+        """
+        cmd = self.precharge_step(meas)
+        while cmd is not None:
+            meas = step(cmd.mode, cmd.pump_on)
+            cmd = self.precharge_step(meas)
+        return meas
+
     def decide(self, meas: Measurement) -> Command:
         """The command for the sample whose sensors read ``meas``.
 
@@ -369,27 +476,9 @@ class ControlLoop:
         PneumpcInputError
             Called before :meth:`start` or after the last tracking sample.
         """
-        if self.phase == "precharge":
-            sup = self.supervisor
-            if not (meas.pt >= sup.tank.precharge_Pa):
-                if self.precharge_steps >= self._limit:
-                    raise SimulationError(
-                        f"tank pre-charge did not reach {sup.tank.precharge_Pa / 1e3:g} kPa within "
-                        f"{sup.max_precharge_s:g} s (last measured {meas.pt / 1e3:.1f} kPa); check "
-                        f"the pump parameters or raise max_precharge_s",
-                        last_good_state=meas,
-                    )
-                if self._observe is not None:
-                    self._observe(meas, 1, True)
-                if self.detector is not None:
-                    self.detector.update(meas)
-                    self.detector.commanded(1, True)
-                k = self.precharge_steps
-                self.precharge_steps += 1
-                return Command(outputs_for_mode("VC", 1, True), 1, True, "precharge", k)
-            sup.pump_on = False
-            sup.reset(False)
-            self.phase = "track"
+        pre = self.precharge_step(meas)
+        if pre is not None:
+            return pre
         if self.phase != "track":
             raise PneumpcInputError(
                 f"ControlLoop.decide called in phase {self.phase!r}; call start() first "
@@ -411,7 +500,7 @@ class ControlLoop:
         if self.k >= self.n_steps:
             self.phase = "done"
         return Command(outputs_for_mode(self.circuit, mode, pump_on), mode, pump_on, "track", k,
-                       float(window[0]), info, reason)
+                       float(window[0]), info, reason, k == 0)
 
     def safe_command(self, meas: Measurement | None, why: str) -> Command:
         """M1 with every output off for this sample, decided by the rig (not the controller).
@@ -436,4 +525,5 @@ class ControlLoop:
             if phase == "precharge":
                 self.precharge_steps += 1
                 k = self.precharge_steps - 1
-        return Command(OUTPUTS_OFF, 1, False, phase, k, yd, None, why)
+        return Command(OUTPUTS_OFF, 1, False, phase, k, yd, None, why,
+                       phase == "track" and k == 0)

@@ -42,7 +42,7 @@ __all__ = [
     "PumpSet",
     "FrictionParams",
     "Timing",
-    "TankSupervisor",
+    "TankThresholds",
     "SystemParams",
     "DEFAULT_PARAMS",
     "VALVE_NAMES",
@@ -375,8 +375,12 @@ class Timing:
 
 
 @dataclass(frozen=True)
-class TankSupervisor:
-    """VC tank pre-charge and pump hysteresis switch S_p (SPEC 1)."""
+class TankThresholds:
+    """VC tank pre-charge target and pump hysteresis thresholds of S_p (SPEC 1).
+
+    The parameters only; :class:`pneumpc.control.TankSupervisor` is the supervisor that
+    applies them (the two had the same name before 0.3, DESIGN 6).
+    """
 
     precharge_Pa: float = _p(200e3, "Pa", "given", "tank pressure reached before tracking starts")
     on_below_Pa: float = _p(150e3, "Pa", "given", "pump switches on when P_t falls below this")
@@ -390,7 +394,7 @@ class TankSupervisor:
 
 _SECTION_TYPES: dict[str, type] = {
     "gas": Gas, "geometry": Geometry, "valves": ValveSet, "pumps": PumpSet,
-    "friction": FrictionParams, "timing": Timing, "tank": TankSupervisor,
+    "friction": FrictionParams, "timing": Timing, "tank": TankThresholds,
 }
 
 
@@ -404,7 +408,7 @@ class SystemParams:
     pumps: PumpSet = _sub(PumpSet, "the two pumps")
     friction: FrictionParams = _sub(FrictionParams, "friction fits")
     timing: Timing = _sub(Timing, "sampling and delays")
-    tank: TankSupervisor = _sub(TankSupervisor, "VC tank supervisor")
+    tank: TankThresholds = _sub(TankThresholds, "VC tank supervisor")
 
     def __post_init__(self) -> None:
         for name, expected in _SECTION_TYPES.items():

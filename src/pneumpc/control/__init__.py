@@ -17,7 +17,7 @@ See docs/controllers.md.
 from pneumpc.control.config import PTESTS, VTESTS, DVMPCConfig, preset
 from pneumpc.control.dvmpc import DVMPC3P, DVMPC3V, DVMPCController, SolveInfo
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver, SolverResult
-from pneumpc.control.supervisor import PrechargeResult, TankSupervisor
+from pneumpc.control.supervisor import TankSupervisor
 from pneumpc.control.pid import PIDConfig, PIDPWMController
 from pneumpc.control.smc import SMCConfig, SlidingModeController
 
@@ -25,6 +25,6 @@ __all__ = [
     "DVMPCConfig", "preset", "PTESTS", "VTESTS",
     "DVMPC3P", "DVMPC3V", "DVMPCController", "SolveInfo",
     "SOLVERS", "HorizonProblem", "Solver", "SolverResult",
-    "TankSupervisor", "PrechargeResult",
+    "TankSupervisor",
     "SMCConfig", "SlidingModeController", "PIDConfig", "PIDPWMController",
 ]

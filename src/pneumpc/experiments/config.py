@@ -59,6 +59,7 @@ from pneumpc.control.smc import SMCConfig
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
+from pneumpc.loop import n_samples
 from pneumpc.params import DEFAULT_PARAMS, SystemParams, params_to_dict, with_overrides
 from pneumpc.plant.options import PlantOptions
 
@@ -200,7 +201,7 @@ class ExperimentConfig:
     @property
     def n_steps(self) -> int:
         """Number of control samples of the tracking phase."""
-        return int(round(self.duration_s / self.params.timing.Ts)) + 1
+        return n_samples(self.duration_s, self.params.timing.Ts)
 
 
 # --------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from numba import njit
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.ident._mech import mech_step
+from pneumpc.loop import n_samples
 from pneumpc.models.cylinder import dpa_dt_nb, dpb_dt_nb, pneumatic_force_nb
 from pneumpc.models.pump import arx_simulate, pump_mass_flow, pump_power
 from pneumpc.models.tank import tank_dpdt_plant
@@ -262,7 +263,7 @@ def simulate_pump_prbs(
     g = gas if gas is not None else DEFAULT_PARAMS.gas
     pp = DEFAULT_PARAMS.pumps.by_name(pump) if isinstance(pump, str) else pump
     rng = np.random.default_rng(seed)
-    n = int(round(duration_s / Ts)) + 1
+    n = n_samples(duration_s, Ts)
     u = prbs_setpoint(n, Ts, level=pp.speed_setpoint_rpm, max_pulse_s=max_pulse_s, seed=seed + 1)
     a = np.asarray(pp.arx.a)
     b = np.asarray(pp.arx.b)
@@ -406,7 +407,7 @@ def friction_setpoints(duration_s: float, Ts: float, *, y_lo: float = 0.005, y_h
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Stepped random setpoints [m] and per-move speed limits [m/s] for the friction runs."""
     rng = np.random.default_rng(seed)
-    n = int(round(duration_s / Ts)) + 1
+    n = n_samples(duration_s, Ts)
     yd = np.empty(n)
     vm = np.empty(n)
     k = 0

@@ -45,6 +45,7 @@ import numpy as np
 
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
 from pneumpc.ident._data import as_frame, columns, sample_period
+from pneumpc.loop import ControlLoop, HoldController
 
 __all__ = ["TwinFit", "fit_twin", "read_log", "replay", "DEFAULT_BOUNDS", "DEFAULT_SCALES",
            "twin_channels", "log_columns"]
@@ -248,10 +249,11 @@ def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
     if c == "VC" and precharge_steps is not None:  # as the logged run pre-charged
         for _ in range(int(precharge_steps)):
             meas = plant.step(1, True)
-    elif c == "VC":  # as before tracking (closedloop.py): M1, pump on, until the tank reads 200 kPa
-        from pneumpc.control.supervisor import TankSupervisor
-
-        meas = TankSupervisor(cfg.params.tank).precharge(plant, meas).measurement
+    elif c == "VC":  # the loop's pre-charge (ControlLoop): M1, pump on, until the tank reads 200 kPa
+        loop = ControlLoop(HoldController(c, plant.Ts), [0.0], n_steps=1, Ts=plant.Ts, circuit=c,
+                           tank=cfg.params.tank)
+        loop.start()
+        meas = loop.run_precharge(meas, plant.step)
     n = log["t_s"].size
     chans = twin_channels(c)
     out = np.empty((len(chans), n))

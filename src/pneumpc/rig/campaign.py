@@ -22,6 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pneumpc.loop import n_samples
 from pneumpc.rig.faults import Fault, parse_fault
 
 __all__ = ["run_campaign", "campaign_faults", "REFERENCE"]
@@ -189,7 +190,7 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
     Ts = float(cfg.params.timing.Ts)
     t_track0 = 6.4 if circuit == "VC" else 0.0      # fault clock: the VC pre-charge comes first
     faults = faults if faults is not None else campaign_faults(circuit, t_track0 + 1.0, 1.5)
-    n_expected = int(round(duration_s / Ts)) + 1
+    n_expected = n_samples(duration_s, Ts)
     entries: list[dict[str, Any]] = []
     base: dict[str, Any] | None = None
     t_begin = time.time()
