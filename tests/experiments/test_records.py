@@ -163,8 +163,9 @@ def test_reproduce_resumes_after_an_interruption(tmp_path):
     assert s.reused == ["VTest6"] and s.ran == ["PTest5"] and not s.failed
     assert read_status(tmp_path / "PTest5")["status"] == "complete"
     # a finished run of another configuration is not overwritten without force
-    (tmp_path / "PTest5" / "status.json").write_text(
-        (tmp_path / "PTest5" / "status.json").read_text().replace('"fingerprint": "', '"fingerprint": "x'))
+    for f in ("status.json", "metrics.json"):      # both records of the run say so
+        (tmp_path / "PTest5" / f).write_text(
+            (tmp_path / "PTest5" / f).read_text().replace('"fingerprint": "', '"fingerprint": "x'))
     with pytest.raises(PneumpcInputError, match="PTest5 \\(complete, other configuration\\)"):
         reproduce(tmp_path, names=names, jobs=1, progress=False, simulate=flaky)
 
@@ -276,3 +277,28 @@ def test_report_prints_a_dash_for_the_overshoot_of_a_stalled_run(tmp_path):
     os_rows = [ln for ln in md.splitlines() if ln.startswith("| PTest5 |")]
     assert "| PTest5 | — | — | — | — | — | — |" in os_rows  # OS_1..5 and MOS: no value, not 0.000
     assert "| PTest5 | 66.109 | 56.964 | — | — | — | — | 0 | 0.000 |" in os_rows  # MSSE, MOS, start, settling
+
+
+def test_one_envelope_writer_and_reader(tmp_path):
+    """write_run adds the one envelope; read_run/finished_run are the one reuse check."""
+    from pneumpc.experiments.config import config_fingerprint
+    from pneumpc.experiments.records import finished_run, read_run, write_run
+    from pneumpc.experiments.registry import get_experiment
+
+    cfg = get_experiment("PTest5")
+    fp = config_fingerprint(cfg)
+    m = write_run(tmp_path, cfg, {"rmse_mm": float("nan"), "x": 1}, status="complete",
+                  wall_time_s=2.5)
+    disk = read_run(tmp_path)
+    assert disk == {**m, "rmse_mm": None}                 # strict JSON: NaN written as null
+    assert (disk["experiment"], disk["circuit"], disk["complete"], disk["status"]) == \
+        ("PTest5", "DPC", True, "complete")
+    assert disk["fingerprint"] == fp and disk["wall_time_s"] == 2.5 and "reason" not in disk
+    assert disk["config"]["experiment"] == "PTest5" and disk["pneumpc_version"]
+    assert finished_run(tmp_path, fp) == disk
+    assert read_run(tmp_path, "other") is None and finished_run(tmp_path, "other") is None
+    write_run(tmp_path, cfg, {}, status="failed", reason="boom")
+    assert read_run(tmp_path, fp)["complete"] is False and read_run(tmp_path)["reason"] == "boom"
+    assert finished_run(tmp_path, fp) is None             # a failed run is never reused
+    (tmp_path / "metrics.json").write_text("{not json")
+    assert read_run(tmp_path) is None and read_run(tmp_path / "missing") is None

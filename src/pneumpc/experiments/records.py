@@ -29,17 +29,23 @@ import socket
 from pathlib import Path
 from typing import Any
 
+import math
+
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pneumpc._version import __version__
 from pneumpc.errors import PneumpcInputError
+from pneumpc.experiments.config import config_fingerprint, config_to_dict
 
 __all__ = ["RunRecorder", "check_writable", "read_status", "prepare_run_dir", "live_writer", "move_aside",
-           "RUN_FILES"]
+           "RUN_FILES", "write_run", "read_run", "finished_run", "write_json", "jsonable",
+           "METRICS_FILE"]
 
 STATUS_FILE = "status.json"
+METRICS_FILE = "metrics.json"
 PARTS_DIR = "timeseries.parts"
 #: files and folders a run writes (and ``--force`` removes before a re-run, with ``NAME.png``)
 RUN_FILES = (
@@ -284,3 +290,88 @@ def assemble_parts(run_dir: str | Path) -> pd.DataFrame:
     if not parts:
         return pd.DataFrame()
     return pa.concat_tables([pq.read_table(p) for p in parts]).to_pandas()
+
+
+# --------------------------------------------------------------------------
+# metrics.json: the one envelope writer and reader (DESIGN 3)
+# --------------------------------------------------------------------------
+
+
+def jsonable(obj: Any) -> Any:
+    """``obj`` with NaN/inf floats as None and numpy scalars as Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as strict JSON (no NaN) atomically."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
+    tmp.replace(path)
+
+
+def write_run(run_dir: str | Path, cfg: Any, metrics: dict[str, Any], *, status: str,
+              reason: str | None = None, **extra: Any) -> dict[str, Any]:
+    """Write a run's ``metrics.json`` (atomically) with the one envelope; return what was written.
+
+    The envelope (SPEC 10.3 plus the run keys): ``experiment`` and ``circuit``
+    (when ``metrics`` lacks them), ``complete`` (``status == "complete"``),
+    ``status``, ``reason`` (when given), ``extra`` keys (e.g. ``wall_time_s`` [s],
+    ``loop``), ``fingerprint`` (:func:`~pneumpc.experiments.config.config_fingerprint`),
+    ``pneumpc_version`` and the resolved ``config``. Used by ``pneumpc run``
+    (finished and interrupted runs), the rig loop and the study engine.
+
+    Parameters
+    ----------
+    run_dir : path
+        The run folder (must exist).
+    cfg : ExperimentConfig
+        The run's configuration.
+    metrics : dict
+        The metrics (:func:`pneumpc.experiments.runner.run_metrics`), or ``{}`` for
+        a run that has none (failed before recording).
+    status : str
+        ``"complete"``, ``"incomplete"`` or ``"failed"``.
+    """
+    m = dict(metrics)
+    m.setdefault("experiment", cfg.name)
+    m.setdefault("circuit", cfg.circuit)
+    m.update(complete=status == "complete", status=status)
+    if reason is not None:
+        m["reason"] = reason
+    m.update(extra)
+    m.update(fingerprint=config_fingerprint(cfg), pneumpc_version=__version__,
+             config=config_to_dict(cfg))
+    write_json(Path(run_dir) / METRICS_FILE, m)
+    return m
+
+
+def read_run(run_dir: str | Path, fingerprint: str | None = None) -> dict[str, Any] | None:
+    """A run's ``metrics.json``; None when absent or unreadable, or (``fingerprint``
+    given) made with another configuration or source."""
+    try:
+        m = json.loads((Path(run_dir) / METRICS_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(m, dict):
+        return None
+    if fingerprint is not None and m.get("fingerprint") != fingerprint:
+        return None
+    return m
+
+
+def finished_run(run_dir: str | Path, fingerprint: str) -> dict[str, Any] | None:
+    """The metrics of a complete run made with ``fingerprint``, else None: the one reuse
+    check of ``pneumpc reproduce`` and the study engine (a run is reused only then)."""
+    m = read_run(run_dir, fingerprint)
+    return m if m is not None and m.get("status") == "complete" else None

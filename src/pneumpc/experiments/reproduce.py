@@ -36,7 +36,7 @@ from typing import Any, Callable, Sequence
 from pneumpc._version import __version__
 from pneumpc.errors import PneumpcInputError
 from pneumpc.experiments.config import ExperimentConfig, apply_overrides, config_fingerprint
-from pneumpc.experiments.records import check_writable, live_writer, move_aside, read_status
+from pneumpc.experiments.records import check_writable, finished_run, live_writer, move_aside, read_status
 from pneumpc.experiments.registry import FULL_SET, QUICK_OVERRIDES, QUICK_SET, get_experiment
 
 __all__ = ["reproduce", "reproduce_configs", "ReproduceSummary"]
@@ -226,7 +226,7 @@ def reproduce(
             todo.append(cfg)
         elif pid is not None:  # never touched, not even with force
             conflicts.append(f"{cfg.name} (running: process {pid} is still writing it)")
-        elif st.get("status") == "complete" and st.get("fingerprint") == config_fingerprint(cfg) and not force:
+        elif not force and finished_run(d, config_fingerprint(cfg)) is not None:
             reused.append(cfg.name)
         elif force:
             todo.append(cfg)

@@ -21,25 +21,20 @@
 from __future__ import annotations
 
 import inspect
-import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import pandas as pd
 
-from pneumpc._version import __version__
 from pneumpc.experiments.config import (
     ExperimentConfig,
     config_fingerprint,
-    config_to_dict,
     config_to_toml,
 )
 from pneumpc.experiments.metrics import compute_metrics
-from pneumpc.experiments.records import RunRecorder, prepare_run_dir
+from pneumpc.experiments.records import RunRecorder, jsonable, prepare_run_dir, write_json, write_run
 
 __all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable",
            "run_metrics"]
@@ -83,29 +78,6 @@ class RunOutcome:
         from pneumpc.experiments.figures import plot_test
 
         return plot_test(self.timeseries, self.metrics, title=self.config.name)
-
-
-def jsonable(obj: Any) -> Any:
-    """``obj`` with NaN/inf floats as None and numpy scalars as Python numbers."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as strict JSON (no NaN) atomically."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
-    tmp.replace(path)
 
 
 # --------------------------------------------------------------------------
@@ -220,16 +192,8 @@ def run_experiment(
     df.to_parquet(run_dir / "timeseries.parquet", index=False)  # the result is authoritative
     if csv:
         df.to_csv(run_dir / "timeseries.csv", index=False)
-    metrics = run_metrics(cfg, df, result)
-    metrics.update(
-        complete=True,
-        status="complete",
-        wall_time_s=wall,
-        fingerprint=fp,
-        pneumpc_version=__version__,
-        config=config_to_dict(cfg),
-    )
-    write_json(run_dir / "metrics.json", metrics)
+    metrics = write_run(run_dir, cfg, run_metrics(cfg, df, result), status="complete",
+                        wall_time_s=wall)
     if figures:
         from pneumpc.experiments.figures import plot_test, save_figure
 
@@ -278,9 +242,7 @@ def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, rea
     try:
         if len(df) < 2:
             return
-        m = run_metrics(cfg, df, precharge=precharge)
-        m.update(complete=False, status=status, reason=reason,
-                 config=config_to_dict(cfg), pneumpc_version=__version__)
-        write_json(run_dir / "metrics.json", m)
+        write_run(run_dir, cfg, run_metrics(cfg, df, precharge=precharge), status=status,
+                  reason=reason)
     except Exception:  # noqa: BLE001 - the record itself is what matters
         pass

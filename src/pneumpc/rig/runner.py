@@ -37,9 +37,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pneumpc.closedloop import COLUMNS, ClosedLoopResult, check_pairing, result_config, solve_flags
+from pneumpc.closedloop import COLUMNS, ClosedLoopResult, RowTable, check_pairing, make_result, sample_row
 from pneumpc.errors import PneumpcInputError
-from pneumpc.loop import ControlLoop, StuckSensorDetector
+from pneumpc.loop import ControlLoop, StuckSensorDetector, n_samples
 from pneumpc.rig.io import RigIOError
 from pneumpc.signals import OUTPUTS_OFF
 
@@ -240,11 +240,10 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     KeyboardInterrupt
         After the outputs went off and the record was saved (incomplete).
     """
-    from pneumpc._version import __version__
     from pneumpc.experiments.build import make_parts
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict, config_to_toml
-    from pneumpc.experiments.records import RunRecorder, prepare_run_dir
-    from pneumpc.experiments.runner import run_metrics, write_json
+    from pneumpc.experiments.config import config_fingerprint, config_to_toml
+    from pneumpc.experiments.records import RunRecorder, prepare_run_dir, write_run
+    from pneumpc.experiments.runner import run_metrics
 
     Ts = float(cfg.params.timing.Ts)
     if duration_s is None:
@@ -252,7 +251,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     else:
         if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
             raise PneumpcInputError(f"--duration {duration_s!r} must be a number of seconds > 0")
-        n_steps = min(int(round(duration_s / Ts)) + 1, cfg.n_steps)
+        n_steps = min(n_samples(duration_s, Ts), cfg.n_steps)
     run_dir = prepare_run_dir(out_dir, force=force)
     _, controller, supervisor, setpoint = make_parts(cfg)
     check_pairing(controller, cfg.circuit, Ts)
@@ -270,7 +269,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     writer = _Writer(rec)
     writer.start()
 
-    cols: dict[str, list] = {c: [] for c in COLUMNS + LOOP_COLUMNS}
+    rows = RowTable(COLUMNS + LOOP_COLUMNS)
     is_vc = cfg.circuit == "VC"
     e0: dict[str, float] | None = None
     e_pre0: float | None = None
@@ -289,34 +288,16 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         nonlocal e0
         if reading is None:          # no reading this sample: hold the last one (marked in fallback)
             reading = held[0]
-        m = reading.meas if reading is not None else None
         e = reading.energy if reading is not None else {}
         if e0 is None:
             e0 = dict(e) if e else {}
-        pump = (e.get("pump_A", math.nan) + e.get("pump_B", math.nan)) if e else math.nan
-        valve = sum(e.get(k, math.nan) for k in ("CV1", "CV2", "EV1", "EV2")) if e else math.nan
-        pump0 = e0.get("pump_A", math.nan) + e0.get("pump_B", math.nan) if e0 else math.nan
-        valve0 = sum(e0.get(k, math.nan) for k in ("CV1", "CV2", "EV1", "EV2")) if e0 else math.nan
-        info = cmd.info
         nan = math.nan
-        row = {
-            "t_s": cmd.k * Ts, "yd_m": cmd.yd, "y_m": float(m.y) if m else nan,
-            "y_true_m": float(reading.y_true) if reading else nan,
-            "v_true_m_s": float(reading.v_true) if reading else nan,
-            "pa_Pa": float(m.pa) if m else nan, "pb_Pa": float(m.pb) if m else nan,
-            "pt_Pa": float(m.pt) if (m and is_vc) else nan,
-            "n_a_rpm": float(m.n_a) if m else nan, "n_b_rpm": float(m.n_b) if m else nan,
-            "mode": int(cmd.mode), "pump_on": int(cmd.pump_on),
-            "e_pump_J": pump - pump0, "e_valve_J": valve - valve0,
-            "e_system_J": (pump + valve) - (pump0 + valve0),
-            "solve_ms": float(getattr(info, "solve_ms", nan)) if info is not None else nan,
-            "fallback": cmd.reason,
-            **solve_flags(info),
-            "period_ms": period * 1e3, "compute_ms": compute * 1e3, "io_ms": io_s * 1e3,
-            "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun),
-        }
-        for c in cols:
-            cols[c].append(row[c])
+        row = sample_row(cmd, reading.meas if reading is not None else None, Ts=Ts, is_vc=is_vc,
+                         y_true=reading.y_true if reading else nan,
+                         v_true=reading.v_true if reading else nan, energy=e, energy0=e0)
+        row.update({"period_ms": period * 1e3, "compute_ms": compute * 1e3, "io_ms": io_s * 1e3,
+                    "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun)})
+        rows.add(row)
         writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
 
     gc.collect()
@@ -385,7 +366,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                 e_pre0 = sum(reading.energy.values())
             cmd = loop.decide(reading.meas)
             t_done = time.perf_counter()
-            if cmd.phase == "track" and cmd.k == 0 and is_vc:
+            if cmd.tracking_started and is_vc:
                 init_time = loop.precharge_time_s
                 init_energy = sum(reading.energy.values()) - (e_pre0 or 0.0)
                 writer.put(("status", {"init_time_s": init_time, "init_energy_J": init_energy}))
@@ -439,19 +420,13 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     io.close()
     writer.stop()
 
-    data = {c: np.asarray(cols[c], dtype=np.int64 if c in ("mode", "pump_on", "rig_k", "overrun")
-                          else (str if c == "fallback" else np.float64)) for c in cols}
-    if data["fallback"].size == 0:
-        data["fallback"] = np.asarray([], dtype=str)
-    result = ClosedLoopResult(
-        data={c: data[c] for c in COLUMNS}, circuit=cfg.circuit, Ts=Ts, init_time_s=init_time,
+    data = rows.arrays()
+    result = make_result(
+        dict(data), controller, circuit=cfg.circuit, Ts=Ts, n_steps=n_steps, init_time_s=init_time,
         init_energy_J=init_energy,
         energy_J={k: float(data[c][-1]) if data[c].size else math.nan
                   for k, c in (("pump", "e_pump_J"), ("valve", "e_valve_J"), ("system", "e_system_J"))},
-        config=result_config(controller, cfg.circuit, n_steps, Ts, 0.0),
-    )
-    for c in LOOP_COLUMNS:
-        result.data[c] = data[c]
+        t_offset=0.0)
     import pandas as pd
 
     df = pd.DataFrame({c: data[c] for c in COLUMNS + LOOP_COLUMNS})
@@ -477,9 +452,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         "cpus": os.cpu_count(),
         "recorder_error": repr(writer.error) if writer.error else "",
     }
-    metrics.update(complete=status == "complete", status=status, reason=reason, fingerprint=fp,
-                   pneumpc_version=__version__, config=config_to_dict(cfg))
-    write_json(run_dir / "metrics.json", metrics)
+    metrics = write_run(run_dir, cfg, metrics, status=status, reason=reason)
     if figures and len(df) >= 2 and "rmse_mm" in metrics:
         from pneumpc.experiments.figures import plot_test, save_figure
 

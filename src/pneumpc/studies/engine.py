@@ -36,6 +36,7 @@ from typing import Any, Callable, Iterator, Sequence
 import pandas as pd
 
 from pneumpc.errors import PneumpcInputError
+from pneumpc.experiments.records import write_run
 
 __all__ = ["RunTask", "run_task", "dask_client", "warm_numba", "warm_workers", "execute",
            "metric_row", "prepare_study_dir", "write_table", "ExecutionStats"]
@@ -96,45 +97,26 @@ def run_task(task: RunTask) -> dict[str, Any]:
     Never raises for a failing simulation: the error is written to the run's
     ``metrics.json`` (``status = "failed"``) and returned in the row.
     """
-    from pneumpc._version import __version__
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict
-    from pneumpc.experiments.runner import run_metrics, simulate_experiment, write_json
+    from pneumpc.experiments.runner import run_metrics, simulate_experiment
 
     t0 = time.perf_counter()
     cfg = task.cfg
     run_dir = Path(task.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    fp = config_fingerprint(cfg)
-    base = dict(fingerprint=fp, pneumpc_version=__version__, experiment=cfg.name,
-                circuit=cfg.circuit)
     try:
         ts = time.perf_counter()
         result = simulate_experiment(cfg)
         sim = time.perf_counter() - ts
         df = result.to_pandas()
-        m = run_metrics(cfg, df, result)
+        m, status, reason = run_metrics(cfg, df, result), "complete", None
         if task.timeseries:
             df.to_parquet(run_dir / "timeseries.parquet", index=False)
-        m.update(base, complete=True, status="complete", sim_time_s=sim,
-                 config=config_to_dict(cfg))
+        extra = {"sim_time_s": sim}
     except Exception as exc:  # noqa: BLE001 - recorded, the study goes on
-        m = dict(base, complete=False, status="failed", reason=f"{type(exc).__name__}: {exc}",
-                 config=config_to_dict(cfg))
-    m["task_time_s"] = time.perf_counter() - t0
-    write_json(run_dir / "metrics.json", m)
+        m, status, reason, extra = {}, "failed", f"{type(exc).__name__}: {exc}", {}
+    m = write_run(run_dir, cfg, m, status=status, reason=reason, **extra,
+                  task_time_s=time.perf_counter() - t0)
     return metric_row(m)
-
-
-def read_run(run_dir: Path, fingerprint: str) -> dict[str, Any] | None:
-    """The metrics of a finished run in ``run_dir`` made with ``fingerprint``, else None."""
-    p = run_dir / "metrics.json"
-    try:
-        m = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-    if m.get("fingerprint") != fingerprint:
-        return None
-    return m
 
 
 # --------------------------------------------------------------------------- Dask
@@ -329,15 +311,13 @@ def execute(client: Any, tasks: Sequence[RunTask],
 
 
 def _record_lost(task: RunTask, exc: BaseException) -> dict[str, Any]:
-    from pneumpc.experiments.config import config_fingerprint, config_to_dict
-    from pneumpc.experiments.runner import write_json
-
-    m = dict(fingerprint=config_fingerprint(task.cfg), experiment=task.cfg.name,
-             circuit=task.cfg.circuit, complete=False, status="failed",
-             reason=f"task lost ({type(exc).__name__}: {exc})", config=config_to_dict(task.cfg))
-    with contextlib.suppress(OSError):
+    reason = f"task lost ({type(exc).__name__}: {exc})"
+    try:
         Path(task.run_dir).mkdir(parents=True, exist_ok=True)
-        write_json(Path(task.run_dir) / "metrics.json", m)
+        m = write_run(task.run_dir, task.cfg, {}, status="failed", reason=reason)
+    except OSError:
+        m = {"experiment": task.cfg.name, "circuit": task.cfg.circuit, "complete": False,
+             "status": "failed", "reason": reason}
     return metric_row(m)
 
 

@@ -23,8 +23,9 @@ from typing import Any
 
 import pandas as pd
 
+from pneumpc.experiments.records import finished_run
 from pneumpc.studies.engine import (
-    RUNS, STUDY_JSON, RunTask, dask_client, execute, metric_row, prepare_study_dir, read_run,
+    RUNS, STUDY_JSON, RunTask, dask_client, execute, metric_row, prepare_study_dir,
     warm_numba, warm_workers, write_table,
 )
 from pneumpc.studies.pareto import pareto_mask
@@ -99,8 +100,8 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         if fp in seen:       # the same configuration twice (e.g. a repeated grid value)
             continue
         seen[fp] = i
-        m = read_run(out / RUNS / fp, fp)
-        if m is not None and m.get("status") == "complete":
+        m = finished_run(out / RUNS / fp, fp)
+        if m is not None:
             rows[i] = metric_row(m)
         else:
             todo.append(i)
@@ -159,8 +160,8 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
             bar.close()
         for i in todo:  # finished on a worker but not yet reported when we stopped
             if rows[i] is None:
-                m = read_run(out / RUNS / fps[i], fps[i])
-                if m is not None and m.get("status") == "complete":
+                m = finished_run(out / RUNS / fps[i], fps[i])
+                if m is not None:
                     rows[i] = metric_row(m)
                     finished[0] += 1
         fill_duplicates()

@@ -32,8 +32,9 @@ from typing import Any
 import pandas as pd
 
 from pneumpc.errors import PneumpcInputError
+from pneumpc.experiments.records import finished_run
 from pneumpc.studies.engine import (
-    RUNS, STUDY_JSON, RunTask, dask_client, metric_row, prepare_study_dir, read_run, run_task,
+    RUNS, STUDY_JSON, RunTask, dask_client, metric_row, prepare_study_dir, run_task,
     warm_numba, warm_workers, write_table,
 )
 from pneumpc.studies.pareto import pareto_mask
@@ -156,8 +157,8 @@ def tune_study(spec: TuneSpec, out_dir: str | Path, *, trials: int, workers: int
                     fp = config_fingerprint(cfg)
                     trial.set_user_attr("fingerprint", fp)
                     asked += 1
-                    m = read_run(out / RUNS / fp, fp)
-                    if m is not None and m.get("status") == "complete":
+                    m = finished_run(out / RUNS / fp, fp)
+                    if m is not None:
                         fut = client.submit(metric_row, m, pure=False)  # reuse, no simulation
                     else:
                         fut = client.submit(run_task, RunTask(cfg, str(out / RUNS / fp)), pure=False)
