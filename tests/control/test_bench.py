@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from pneumpc.cli import cli
 from pneumpc.experiments.bench import run_benchmark
-from pneumpc.control.minlp import available
+from pneumpc.bench.minlp import available
 
 
 def test_run_benchmark_structure_and_exactness():
@@ -32,7 +32,7 @@ def test_bench_cli_help():
 
 def test_bonmin_reports_or_skips():
     from pneumpc.experiments.bench import record_problems
-    from pneumpc.control.minlp import bonmin_benchmark
+    from pneumpc.bench.minlp import bonmin_benchmark
 
     if not available()[0]:
         assert "skipped" in bonmin_benchmark({})

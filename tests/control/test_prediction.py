@@ -1,7 +1,7 @@
-"""The vectorised (NumPy) and compiled (numba) predictions equal the scalar
-transcription of SPEC 5.2 / 5.3 (:mod:`pneumpc.control.oracle`).
+"""The compiled (numba) prediction equals the scalar transcription of SPEC 5.2 / 5.3
+(:mod:`pneumpc.control.oracle`): the two prediction copies (DESIGN 4).
 
-All three call the same component kernels and evaluate every expression in
+Both call the same component kernels and evaluate every expression in
 the same order, so they agree to the last bit in practice; the tolerance
 asked for is 1e-12 relative (plus 1e-12 absolute scaled to each column's
 magnitude, for values that should be ~0).
@@ -15,7 +15,6 @@ import pytest
 from pneumpc.control import layout as L
 from pneumpc.control.oracle import COMPARED, oracle_acceleration, oracle_rollout
 from pneumpc.control.predict_nb import acceleration_at, rollout_nb
-from pneumpc.control.predict_np import rollout_np
 from pneumpc.params import DEFAULT_PARAMS
 
 from .problems import MP, random_problem
@@ -24,14 +23,12 @@ CASES = [(c, nm, nd) for c in (L.DPC, L.VC) for nm, nd in ((1, 6), (2, 3), (3, 2
 
 
 @pytest.mark.parametrize("circuit,nm,nd", CASES)
-def test_compiled_and_vectorised_equal_scalar_transcription(circuit, nm, nd):
+def test_compiled_prediction_equals_scalar_transcription(circuit, nm, nd):
     rng = np.random.default_rng(1000 * circuit + 10 * nm + nd)
     for _ in range(6):
         prob = random_problem(rng, circuit, nm, nd)
         seqs = rng.integers(0, 5, (4, nm)).astype(np.int64)
         d = prob.committed.size
-        cost_np, traj_np = rollout_np(prob.x0, prob.committed, prob.committed_sp, seqs, nd,
-                                      prob.yd, prob.wabs, prob.wE, circuit, MP, keep=True)
         for r in range(seqs.shape[0]):
             traj_nb = np.empty((d + nm * nd + 1, L.X_SIZE))
             cost_nb = rollout_nb(prob.x0, prob.committed, prob.committed_sp, seqs[r], nd, prob.yd,
@@ -41,9 +38,7 @@ def test_compiled_and_vectorised_equal_scalar_transcription(circuit, nm, nd):
                                               DEFAULT_PARAMS)
             cols = list(COMPARED)
             np.testing.assert_allclose(traj_nb[:, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
-            np.testing.assert_allclose(traj_np[:, r, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
             assert cost_nb == pytest.approx(cost_py, rel=1e-12)
-            assert cost_np[r] == pytest.approx(cost_py, rel=1e-12)
 
 
 def test_initial_acceleration_matches_oracle():
@@ -204,8 +199,6 @@ def test_prediction_forms_agree_across_transcriptions(form, circuit):
                                            prob.x0[L.X_V], mp)
         seqs = rng.integers(0, 5, (3, 3)).astype(np.int64)
         d = prob.committed.size
-        cost_np, traj_np = rollout_np(prob.x0, prob.committed, prob.committed_sp, seqs, 2,
-                                      prob.yd, prob.wabs, prob.wE, circuit, mp, keep=True)
         for r in range(seqs.shape[0]):
             traj_nb = np.empty((d + 6 + 1, L.X_SIZE))
             cost_nb = rollout_nb(prob.x0, prob.committed, prob.committed_sp, seqs[r], 2, prob.yd,
@@ -215,9 +208,7 @@ def test_prediction_forms_agree_across_transcriptions(form, circuit):
                                               DEFAULT_PARAMS, form["substeps"], stick)
             cols = list(COMPARED)
             np.testing.assert_allclose(traj_nb[:, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
-            np.testing.assert_allclose(traj_np[:, r, cols], traj_py[:, cols], rtol=1e-12, atol=1e-300)
             assert cost_nb == pytest.approx(cost_py, rel=1e-12)
-            assert cost_np[r] == pytest.approx(cost_py, rel=1e-12)
             # the form is in effect: the literal prediction differs
             _, lit = oracle_rollout(prob.x0, prob.committed, prob.committed_sp, seqs[r], 2,
                                     prob.yd, prob.wabs, prob.wE, circuit, DEFAULT_PARAMS)

@@ -20,13 +20,15 @@ ORC = OracleSolver(MP, DEFAULT_PARAMS)
 
 
 def _reference(prob):
-    """Exhaustive costs; the optimum by the explicit rule: among the exact-minimum
-    costs, the lexicographically smallest sequence."""
-    from pneumpc.control.predict_np import rollout_np
+    """Every sequence rolled out on its own (compiled rollout, one call each); the optimum by
+    the explicit rule: among the exact-minimum costs, the lexicographically smallest sequence."""
+    from pneumpc.control.predict_nb import rollout_nb
 
     seqs = EXH.sequences(prob.nm)
-    cost, _ = rollout_np(prob.x0, prob.committed, prob.committed_sp, seqs, prob.ndelta,
-                         prob.yd, prob.wabs, prob.wE, prob.circuit, MP)
+    traj = np.empty((prob.committed.size + prob.nm * prob.ndelta + 1, L.X_SIZE))
+    cost = np.array([rollout_nb(prob.x0, prob.committed, prob.committed_sp, s, prob.ndelta,
+                                prob.yd, prob.wabs, prob.wE, prob.circuit, MP, L.MODE_TABLE, traj)
+                     for s in seqs])
     ties = seqs[cost == cost.min()]
     best = min(tuple(int(v) for v in s) for s in ties)
     return np.array(best), float(cost.min()), len(ties)

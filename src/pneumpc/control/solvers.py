@@ -11,10 +11,11 @@ then at the second move, and so on (SPEC 5.3). Costs are accumulated in
 the same order by every solver, so equal sequences have bit-identical costs
 and the tie rule is reproducible.
 
-* ``"exhaustive"`` -- :class:`ExhaustiveSolver`, all 5^Nm sequences
-  predicted at once with NumPy; the reference.
+* ``"exhaustive"`` -- :class:`ExhaustiveSolver`, all 5^Nm sequences, each
+  predicted by the compiled rollout (:func:`~pneumpc.control.predict_nb.exhaustive_solve_nb`);
+  the exact reference (its speed is not a target).
 * ``"bnb"`` -- :class:`BnBSolver`, compiled depth-first branch and bound
-  over the move tree; the production solver.
+  over the move tree (:mod:`pneumpc.control.bnb_nb`); the production solver.
 * ``"oracle"`` -- :class:`OracleSolver`, the scalar transcription of
   :mod:`pneumpc.control.oracle`; for tests only (slow).
 """
@@ -30,14 +31,14 @@ import numpy as np
 
 from pneumpc.control.layout import M_FRULE, M_NSUB, M_VSTICK, MODE_TABLE
 from pneumpc.control.oracle import oracle_solve
-from pneumpc.control.predict_nb import bnb_solve_nb
-from pneumpc.control.predict_np import rollout_np
+from pneumpc.control.bnb_nb import bnb_solve_nb
+from pneumpc.control.predict_nb import exhaustive_solve_nb
 from pneumpc.params import SystemParams
 
 __all__ = ["HorizonProblem", "SolverResult", "Solver", "ExhaustiveSolver", "BnBSolver",
            "OracleSolver", "SOLVERS", "EXHAUSTIVE_MAX_NM", "BNB_MAX_NM", "ORACLE_MAX_NM"]
 
-#: 5**7 = 78125 candidates: ~40 MB of states per step and ~0.1-0.3 s per solve
+#: 5**7 = 78125 candidates, each a full compiled rollout (the reference; seconds per solve)
 EXHAUSTIVE_MAX_NM = 7
 #: the tree search is exact for any Nm; beyond 12 the worst case (5^12 moves) is unbounded in practice
 BNB_MAX_NM = 12
@@ -108,7 +109,7 @@ class Solver(abc.ABC):
 
 
 class ExhaustiveSolver(Solver):
-    """All 5^Nm sequences predicted at once, vectorised with NumPy (the reference)."""
+    """All 5^Nm sequences, each predicted by the compiled rollout (the exact reference)."""
 
     name = "exhaustive"
     max_nm = EXHAUSTIVE_MAX_NM
@@ -125,11 +126,11 @@ class ExhaustiveSolver(Solver):
         return self._seqs[nm]
 
     def solve(self, prob: HorizonProblem) -> SolverResult:
-        seqs = self.sequences(prob.nm)
-        cost, _ = rollout_np(prob.x0, prob.committed, prob.committed_sp, seqs, prob.ndelta, prob.yd, prob.wabs,
-                             prob.wE, prob.circuit, self.mp)
-        k = int(np.argmin(cost))          # first minimum = lexicographically smallest tie
-        return SolverResult(seqs[k].copy(), float(cost[k]), seqs.shape[0] * prob.nm)
+        seq = np.zeros(prob.nm, dtype=np.int64)
+        cost, nodes = exhaustive_solve_nb(prob.x0, prob.committed, prob.committed_sp, prob.nm,
+                                          prob.ndelta, prob.yd, prob.wabs, prob.wE, prob.circuit,
+                                          self.mp, MODE_TABLE, seq)
+        return SolverResult(seq, float(cost), int(nodes))
 
 
 class BnBSolver(Solver):

@@ -6,7 +6,7 @@ problems the controller actually met; every solver is then timed on those
 same problems, and the fast solver's optimum is checked against the
 exhaustive one wherever the exhaustive one was run. Optionally the same
 problems (Nm = 3) go through CasADi + Bonmin for comparison
-(:mod:`pneumpc.control.minlp`).
+(:mod:`pneumpc.bench.minlp`).
 
 Solve time is the wall time of ``Solver.solve`` (for the compiled solver:
 one compiled call plus its argument dispatch, ~2 us); the controller's
@@ -224,7 +224,7 @@ def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "V
                     f"max {r['max_ms']:.4f} ms, nodes {r['mean_nodes']:.0f}, exact {r['exact']}")
     out: dict[str, Any] = {"results": results}
     if bonmin:
-        from pneumpc.control.minlp import bonmin_benchmark
+        from pneumpc.bench.minlp import bonmin_benchmark
 
         say("CasADi + Bonmin, Nm=3, Ndelta=3 ...")
         out["bonmin"] = bonmin_benchmark(kept, n_max=10 if quick else 30, log=say)

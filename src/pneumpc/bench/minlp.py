@@ -1,5 +1,10 @@
 """The DVMPC horizon problem as a mixed-integer NLP for CasADi + Bonmin (benchmark only).
 
+A third transcription of the prediction, kept beside the benchmarks and
+behind a guard test (tests/control/test_minlp_guard.py): its cost of a
+one-hot sequence equals :func:`pneumpc.control.predict_nb.rollout_nb`'s on
+the default reading (DESIGN 4).
+
 A general-purpose MINLP solver is the obvious alternative to enumeration
 (SPEC 9). This module states the *same* problem -- prediction of SPEC 5.2
 with the decision as one-hot binaries ``b[move, mode]`` -- symbolically in
@@ -25,7 +30,7 @@ import numpy as np
 
 from pneumpc.control import layout as L
 
-__all__ = ["available", "build_bonmin", "bonmin_benchmark"]
+__all__ = ["available", "build_bonmin", "bonmin_benchmark", "cost_function", "onehot"]
 
 
 def available() -> tuple[bool, str]:
@@ -102,9 +107,11 @@ def _model(ca, mp):
         stat = ife(fp >= fs, fs, ife(fp <= -fs, -fs, fp))
 
         def dyn(c):
-            return c[0] * y + c[1] * v + c[2] * y * y + c[3] * y * v + c[4] * v * v + c[5]
+            return c[0] * y + c[1] * vf + c[2] * y * y + c[3] * y * vf + c[4] * vf * vf + c[5]
 
-        ff = ife(v == 0, stat, ife(v > 0, dyn(cp), dyn(cn)))
+        # the prediction's friction rule (D-V2): breakaway treats |v| < v_stick as stuck
+        vf = ife(ca.fabs(v) < mp[L.M_VSTICK], 0.0, v) if mp[L.M_FRULE] != 0.0 else v
+        ff = ife(vf == 0, stat, ife(vf > 0, dyn(cp), dyn(cn)))
         acc = (fp - ff) / mp[L.M_MASS]
         acc = ife(ca.logic_and(ca.logic_and(y <= mp[L.M_YMIN], v <= 0), acc < 0), 0.0, acc)
         acc = ife(ca.logic_and(ca.logic_and(y >= mp[L.M_YMAX], v >= 0), acc > 0), 0.0, acc)
@@ -113,11 +120,13 @@ def _model(ca, mp):
     return iso, pflow, ppower, accel
 
 
-def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
-                 options: dict | None = None):
-    """A CasADi Bonmin solver for one problem shape.
+def _cost_expression(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray):
+    """The symbolic horizon cost of one problem shape: ``(b, p, J, g, pack_params)``.
 
-    Returns ``(solver, pack_params)`` where ``pack_params(prob)`` gives the
+    ``b`` are the ``nm * 5`` one-hot move binaries, ``p`` the problem parameters,
+    ``J`` the SPEC 5.3 cost of the SPEC 5.2 prediction (with the prediction forms
+    of ``mp``: friction rule, sub-steps; pump power only while a pump is commanded,
+    D-P7), ``g`` the one-mode-per-move constraints, ``pack_params(prob)`` the
     parameter vector of a :class:`~pneumpc.control.solvers.HorizonProblem`.
     """
     import casadi as ca
@@ -153,34 +162,51 @@ def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
             u = [cm[6 * q + c] for c in range(6)]
         else:
             u = [sum(b[5 * q + mo] * tab[mo, c] for mo in range(5)) for c in range(6)]
+        def pressure_step(pa, pb, pt, y, v, h):
+            """One explicit-Euler step of length h of the pressures (SPEC 5.2 steps 5, 7, 1)."""
+            if circuit == L.DPC:
+                mdot_a = u[L.T_PUMPA] * pflow(NA[0], pa, 0) - u[L.T_EV1] * iso(pa, patm, 2)
+                mdot_b = u[L.T_PUMPB] * pflow(NB[0], pb, 1) - u[L.T_EV2] * iso(pb, patm, 3)
+                dpt = 0
+            else:
+                m3 = u[L.T_CV1] * iso(pt, pa, 0)
+                m1 = u[L.T_CV2] * iso(pt, pb, 1)
+                m4 = u[L.T_EV1] * iso(pa, patm, 2)
+                m2 = u[L.T_EV2] * iso(pb, patm, 3)
+                mdot_a, mdot_b = m3 - m4, m1 - m2
+                mdot_t = sp * pflow(NA[0], pt, 0) - (m3 + m1)
+                nt = mp[L.M_NTANK]
+                Vtk = mp[L.M_VT] + mp[L.M_VT0]
+                w1 = (nt * R * T * mdot_t - nt * mp[L.M_AA] * v * pa) / (mp[L.M_AA] * y + mp[L.M_VA0] + Vtk)
+                w2 = (nt * R * T * mdot_t + nt * mp[L.M_AB] * v * pb) / (
+                    mp[L.M_AB] * (mp[L.M_L] - y) + mp[L.M_VB0] + Vtk)
+                w3 = nt * R * T * mdot_t / Vtk
+                dpt = ife(u[L.T_CV1] > 0.5, w1, ife(u[L.T_CV2] > 0.5, w2, ife(sp > 0.5, w3, 0)))
+            dpa = (K * R * T * mdot_a - K * mp[L.M_AA] * v * pa) / (mp[L.M_AA] * y + mp[L.M_VA0])
+            dpb = (K * R * T * mdot_b + K * mp[L.M_AB] * v * pb) / (
+                mp[L.M_AB] * (mp[L.M_L] - y) + mp[L.M_VB0])
+            return pa + h * dpa, pb + h * dpb, pt + h * dpt
+
         if circuit == L.DPC:
-            mdot_a = u[L.T_PUMPA] * pflow(NA[0], pa, 0) - u[L.T_EV1] * iso(pa, patm, 2)
-            mdot_b = u[L.T_PUMPB] * pflow(NB[0], pb, 1) - u[L.T_EV2] * iso(pb, patm, 3)
-            dpt = 0
             ua_new, ub_new = mp[L.M_PBND + 6] * u[L.T_PUMPA], mp[L.M_PBND + 13] * u[L.T_PUMPB]
+            # a coasting motor draws no power (D-P7): power only while the pump is commanded
+            on_a, on_b = (u[L.T_PUMPA] if mp[L.M_PBND + 6] > 0 else 0), \
+                (u[L.T_PUMPB] if mp[L.M_PBND + 13] > 0 else 0)
         else:
-            m3 = u[L.T_CV1] * iso(pt, pa, 0)
-            m1 = u[L.T_CV2] * iso(pt, pb, 1)
-            m4 = u[L.T_EV1] * iso(pa, patm, 2)
-            m2 = u[L.T_EV2] * iso(pb, patm, 3)
-            mdot_a, mdot_b = m3 - m4, m1 - m2
-            mdot_t = sp * pflow(NA[0], pt, 0) - (m3 + m1)
-            nt = mp[L.M_NTANK]
-            Vtk = mp[L.M_VT] + mp[L.M_VT0]
-            w1 = (nt * R * T * mdot_t - nt * mp[L.M_AA] * v * pa) / (mp[L.M_AA] * y + mp[L.M_VA0] + Vtk)
-            w2 = (nt * R * T * mdot_t + nt * mp[L.M_AB] * v * pb) / (
-                mp[L.M_AB] * (mp[L.M_L] - y) + mp[L.M_VB0] + Vtk)
-            w3 = nt * R * T * mdot_t / Vtk
-            dpt = ife(u[L.T_CV1] > 0.5, w1, ife(u[L.T_CV2] > 0.5, w2, ife(sp > 0.5, w3, 0)))
             ua_new, ub_new = mp[L.M_PBND + 6] * sp, 0
-        dpa = (K * R * T * mdot_a - K * mp[L.M_AA] * v * pa) / (mp[L.M_AA] * y + mp[L.M_VA0])
-        dpb = (K * R * T * mdot_b + K * mp[L.M_AB] * v * pb) / (mp[L.M_AB] * (mp[L.M_L] - y) + mp[L.M_VB0])
-        pa, pb, pt = pa + Ts * dpa, pb + Ts * dpb, pt + Ts * dpt
+            on_a, on_b = (sp if mp[L.M_PBND + 6] > 0 else 0), 0
         yn = y + Ts * v + 0.5 * Ts * Ts * a1
         vn = v + 0.5 * Ts * (a1 + a2)
         lo, hi = yn <= mp[L.M_YMIN], yn >= mp[L.M_YMAX]
         vn = ife(lo, ca.fmax(vn, 0), ife(hi, ca.fmin(vn, 0), vn))
         yn = ife(lo, mp[L.M_YMIN], ife(hi, mp[L.M_YMAX], yn))
+        nsub = int(mp[L.M_NSUB])
+        if nsub <= 1:
+            pa, pb, pt = pressure_step(pa, pb, pt, y, v, Ts)
+        else:   # sub-steps with y, v interpolated linearly (D-V7's option, as predict_nb)
+            for s_ in range(nsub):
+                f = s_ / nsub
+                pa, pb, pt = pressure_step(pa, pb, pt, y + f * (yn - y), v + f * (vn - v), Ts / nsub)
         y, v = yn, vn
         UA = [ua_new] + UA[:-1]
         UB = [ub_new] + UB[:-1]
@@ -194,7 +220,8 @@ def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
         pc = [dec * pc[i] + (1.0 - dec) * mp[L.M_VALVE + 4 * i + 3] * u[i] for i in range(4)]
         Ev = (pc[0] + pc[1] + pc[2] + pc[3]) * Ts
         Ecv = (pc[0] + pc[1]) * Ts
-        Ep = (ppower(na_new, pa if circuit == L.DPC else pt, 0) + ppower(nb_new, pb, 1)) * Ts
+        Ep = (on_a * ppower(na_new, pa if circuit == L.DPC else pt, 0)
+              + on_b * ppower(nb_new, pb, 1)) * Ts
         if circuit != L.DPC:
             sp = csp[j] if j <= d else ife(pt < mp[L.M_SP_ON], 1, ife(pt >= mp[L.M_SP_OFF], 0, sp))
         a2 = a1
@@ -205,6 +232,40 @@ def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
             i_cost += 1
     g = ca.vertcat(*[sum(b[5 * q + mo] for mo in range(5)) for q in range(nm)])
     p = ca.vertcat(x0, cm, csp, yd, wabs, wE)
+
+    def pack_params(prob) -> np.ndarray:
+        onehot = np.concatenate([tab[int(m)] for m in prob.committed]) if d else np.zeros(0)
+        return np.concatenate([prob.x0, onehot, prob.committed_sp, prob.yd, prob.wabs, prob.wE])
+
+    return b, p, J, g, pack_params
+
+
+def cost_function(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray):
+    """``(J, pack_params)``: ``J(onehot, params)`` is the CasADi cost of a one-hot
+    sequence (the guard test holds it equal to ``rollout_nb``'s)."""
+    import casadi as ca
+
+    b, p, J, _, pack_params = _cost_expression(circuit, nm, ndelta, d, mp)
+    return ca.Function("dvmpc_cost", [b, p], [J]), pack_params
+
+
+def onehot(seq: np.ndarray) -> np.ndarray:
+    """The move binaries ``b[move, mode]`` of a sequence of mode indices (flattened)."""
+    out = np.zeros((len(seq), 5))
+    out[np.arange(len(seq)), np.asarray(seq, dtype=np.int64)] = 1.0
+    return out.reshape(-1)
+
+
+def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
+                 options: dict | None = None):
+    """A CasADi Bonmin solver for one problem shape.
+
+    Returns ``(solver, pack_params)`` where ``pack_params(prob)`` gives the
+    parameter vector of a :class:`~pneumpc.control.solvers.HorizonProblem`.
+    """
+    import casadi as ca
+
+    b, p, J, g, pack_params = _cost_expression(circuit, nm, ndelta, d, mp)
     opts = {"discrete": [True] * (nm * 5), "print_time": False,
             "bonmin": {"print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
                        "time_limit": 20.0, "algorithm": "B-BB",
@@ -213,11 +274,6 @@ def build_bonmin(circuit: int, nm: int, ndelta: int, d: int, mp: np.ndarray,
     if options:
         opts.update(options)
     solver = ca.nlpsol("dvmpc_bonmin", "bonmin", {"x": b, "f": J, "g": g, "p": p}, opts)
-
-    def pack_params(prob) -> np.ndarray:
-        onehot = np.concatenate([tab[int(m)] for m in prob.committed]) if d else np.zeros(0)
-        return np.concatenate([prob.x0, onehot, prob.committed_sp, prob.yd, prob.wabs, prob.wE])
-
     return solver, pack_params
 
 
