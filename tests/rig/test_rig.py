@@ -21,7 +21,7 @@ from pneumpc.rig.faults import parse_fault
 from pneumpc.rig.io import ModbusIO, SimIO, parse_io_url
 from pneumpc.rig.runner import run_on_rig
 from pneumpc.rig.server import RigServer
-from pneumpc.rig.twin import REGISTERS, decode_registers, encode_registers
+from pneumpc.rig.registers import REGISTERS, decode_registers, encode_registers
 from pneumpc.signals import outputs_for_mode
 
 pytest.importorskip("pymodbus")
@@ -302,3 +302,63 @@ def test_ctrl_c_turns_the_outputs_off_at_once_and_keeps_the_data(tmp_path):
     finally:
         proc.kill()
         srv.stop()
+
+
+def test_one_register_map_for_client_server_and_twin():
+    import pneumpc.rig.io as rio
+    import pneumpc.rig.registers as regs
+    import pneumpc.rig.server as rsrv
+    import pneumpc.rig.twin as rtwin
+
+    assert rio.decode_registers is regs.decode_registers and rio.N_REGISTERS == regs.N_REGISTERS
+    assert rsrv.encode_registers is regs.encode_registers and rsrv.N_COILS == regs.N_COILS == 6
+    assert rtwin.REGISTERS is regs.REGISTERS and rio.DEVICE_ID == regs.DEVICE_ID == 1
+    assert "pneumpc.rig.twin" not in (rio.decode_registers.__module__, rsrv.encode_registers.__module__)
+
+
+def test_faulty_io_wraps_any_backend():
+    """Sensor and link faults on the loop's side of a backend: the fault clock starts at the
+    first write, a dropout reads NaN, comms-loss fails reads and never delivers a write,
+    actuator faults are refused with where to inject them."""
+    from pneumpc.rig.io import FaultyIO, RigIOError
+    from pneumpc.signals import outputs_for_mode
+
+    inner = SimIO("DPC", DPC.params, DPC.plant, seed=0)
+    io = FaultyIO(inner, (parse_fault("dropout:pa:0.02:0.02", "DPC"),
+                          parse_fault("comms-loss:link:0.05:0.02", "DPC")), seed=0)
+    assert (io.circuit, io.Ts, io.advances_on_read) == ("DPC", 0.01, True)
+    io.open()
+    first = io.read()                                  # before any write: no fault clock yet
+    assert np.isfinite(first.meas.pa)
+    pa = []
+    for k in range(4):                                 # t = 0 at the first write, +Ts per read
+        io.write(outputs_for_mode("DPC", 2))
+        pa.append(io.read().meas.pa)
+    assert [bool(np.isnan(v)) for v in pa] == [False, True, True, False]   # 0.01 .. 0.04 s
+    got = []
+    for k in range(4):                                 # reads at 0.05 .. 0.08 s
+        try:
+            got.append(np.isfinite(io.read().meas.pa))
+        except RigIOError as exc:
+            assert "comms-loss" in str(exc)
+            got.append("lost")
+    assert got == ["lost", "lost", True, True]
+    assert io.events() == inner.events()
+    io.close()
+    with pytest.raises(PneumpcInputError, match="stuck-open:CV1.*rig serve --fault"):
+        FaultyIO(inner, (parse_fault("stuck-open:CV1:1", "VC"),))
+
+
+def test_rig_loop_is_the_class_behind_run_on_rig(tmp_path):
+    from pneumpc.rig.runner import RigLoop
+
+    io = SimIO("DPC", DPC.params, DPC.plant, seed=DPC.seed)
+    rl = RigLoop(DPC, io, tmp_path / "a", duration_s=0.2, realtime=False, figures=False)
+    assert rl.n_steps == 21 and not (tmp_path / "a" / "metrics.json").exists()
+    r = rl.run()
+    b = run_on_rig(DPC, SimIO("DPC", DPC.params, DPC.plant, seed=DPC.seed), tmp_path / "b",
+                   duration_s=0.2, realtime=False, figures=False)
+    assert r.status == b.status == "complete"
+    for c in ("y_m", "pa_Pa", "mode", "e_system_J"):
+        assert np.array_equal(r.result.data[c], b.result.data[c]), c
+    assert r.metrics["loop"]["samples"] == 21 and r.metrics["fingerprint"] == b.metrics["fingerprint"]

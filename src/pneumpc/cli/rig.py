@@ -146,7 +146,7 @@ def faults(circuit: str, out: Path, duration: float, watchdog_ms: float) -> None
 @rig.command("registers")
 def registers() -> None:
     """Print the Modbus map of the virtual rig: coils and input registers, scaling, units."""
-    from pneumpc.rig.twin import NO_READING_I32, NO_READING_U32, REGISTERS
+    from pneumpc.rig.registers import NO_READING_I32, NO_READING_U32, REGISTERS
 
     click.echo("device id 1; coils 0..5 read/write (FC 1, 5, 15); input registers (FC 4), 32-bit "
                "values high word first")

@@ -27,13 +27,13 @@ from urllib.parse import urlsplit
 
 from pneumpc.errors import PneumpcError, PneumpcInputError
 from pneumpc.rig.faults import Fault, apply_sensor_faults
+from pneumpc.rig.registers import DEVICE_ID, N_REGISTERS, decode_registers
 from pneumpc.signals import OUTPUTS_OFF, Measurement, Outputs
 
-__all__ = ["RigIO", "Reading", "RigIOError", "SimIO", "ModbusIO", "open_io", "parse_io_url",
-           "DEVICE_ID", "ENERGY_KEYS"]
+__all__ = ["RigIO", "Reading", "RigIOError", "SimIO", "ModbusIO", "FaultyIO", "open_io",
+           "parse_io_url", "DEVICE_ID", "ENERGY_KEYS", "CLIENT_FAULT_KINDS"]
 
-DEVICE_ID = 1
-#: faults `rig run --io modbus://` can inject on its side of the link (sensor signals, the link)
+#: faults :class:`FaultyIO` injects on the loop's side of any backend (sensor signals, the link)
 CLIENT_FAULT_KINDS = ("stuck", "spike", "dropout", "drift", "noise", "comms-delay", "comms-loss")
 ENERGY_KEYS = ("pump_A", "pump_B", "CV1", "CV2", "EV1", "EV2")
 
@@ -59,7 +59,7 @@ class Reading:
     y_true, v_true : float
         The twin's true position [m] and velocity [m/s]; NaN on hardware.
     status : int
-        Rig status bits (:data:`pneumpc.rig.twin.REGISTERS` ``status``).
+        Rig status bits (:data:`pneumpc.rig.registers.REGISTERS` ``status``).
     io_s : float
         Wall time of the read [s].
     """
@@ -88,6 +88,11 @@ class RigIO(Protocol):
     def safe(self) -> None: ...
 
     def close(self) -> None: ...
+
+    def events(self) -> list[Any]:
+        """What happened at the rig during the session (watchdog trips, fault onsets, as
+        :class:`~pneumpc.rig.twin.TwinEvent`); empty if the backend cannot tell."""
+        ...
 
 
 # --------------------------------------------------------------------------
@@ -170,6 +175,10 @@ class SimIO:
     def close(self) -> None:
         self.safe()
 
+    def events(self) -> list[Any]:
+        """The twin's events (watchdog trips, fault onsets and ends)."""
+        return list(self.twin.events)
+
 
 # --------------------------------------------------------------------------
 # Modbus TCP
@@ -215,20 +224,7 @@ class ModbusIO:
     """
 
     def __init__(self, host: str, port: int, circuit: str, Ts: float, *,
-                 timeout_s: float = 0.05, faults: "tuple[Fault, ...]" = (), seed: int = 0) -> None:
-        bad = [f.spec for f in faults if f.kind not in CLIENT_FAULT_KINDS]
-        if bad:
-            raise PneumpcInputError(
-                f"fault(s) {', '.join(bad)} act on the rig's actuators: inject them where the "
-                f"hardware is, `pneumpc rig serve --fault ...`; `rig run --io modbus://` injects "
-                f"only sensor and link faults ({', '.join(CLIENT_FAULT_KINDS)})")
-        self.faults = tuple(faults)
-        self._held: dict[str, float] = {}
-        import numpy as np
-
-        self._rng = np.random.default_rng(seed + 1)
-        self._k_first: int | None = None
-        self._k = 0
+                 timeout_s: float = 0.05) -> None:
         if not 0 < timeout_s <= 0.05:
             raise PneumpcInputError(f"timeout_s = {timeout_s!r} must be in (0, 0.05] s")
         self.host, self.port = host, int(port)
@@ -263,8 +259,6 @@ class ModbusIO:
         PneumpcInputError
             Unreachable host or port, or a rig of another circuit / period.
         """
-        from pneumpc.rig.twin import N_REGISTERS, decode_registers
-
         deadline = time.monotonic() + 3.0     # before the loop: the handshake may take its time
         regs: list[int] | None = None
         err: Exception | None = None
@@ -329,41 +323,19 @@ class ModbusIO:
         return True
 
     def read(self) -> Reading:
-        from pneumpc.rig.twin import N_REGISTERS, decode_registers
-
         t0 = time.perf_counter()
-        self._k += 1
-        self._client_link("read")
         if self.client is None and not self.reconnect():
             raise RigIOError(f"modbus://{self.host}:{self.port} unreachable")
         regs = self._call("read_input_registers", 0, count=N_REGISTERS)
         v = decode_registers(regs)
         k = int(v["k"])
         meas = Measurement(k * self.Ts, v["y"], v["pa"], v["pb"], v["pt"], v["n_a"], v["n_b"])
-        if self.faults:
-            meas = apply_sensor_faults(meas, self._fault_time(), self.faults, self._held,
-                                       self._rng)
         energy = {k_: v["e_" + k_] for k_ in ENERGY_KEYS}
         return Reading(meas, k, energy, v["y_true"], v["v_true"], int(v["status"]),
                        time.perf_counter() - t0)
 
-    def _fault_time(self) -> float:
-        return math.nan if self._k_first is None else (self._k - self._k_first) * self.Ts
-
-    def _client_link(self, what: str) -> None:
-        t = self._fault_time()
-        for f in self.faults:
-            if math.isfinite(t) and f.active(t):
-                if f.kind == "comms-loss":
-                    raise RigIOError(f"{what}: no reply from the rig (comms-loss fault)")
-                if f.kind == "comms-delay":
-                    time.sleep(f.value * 1e-3)
-
     def write(self, outputs: Outputs) -> float:
         t0 = time.perf_counter()
-        if self._k_first is None:
-            self._k_first = self._k
-        self._client_link("write")
         if self.client is None and not self.reconnect():
             raise RigIOError(f"modbus://{self.host}:{self.port} unreachable")
         self._call("write_coils", 0, list(outputs.as_tuple()))
@@ -381,11 +353,117 @@ class ModbusIO:
     def close(self) -> None:
         self._drop()
 
+    def events(self) -> list[Any]:
+        """None known on the client's side (the virtual rig logs its own)."""
+        return []
+
+
+# --------------------------------------------------------------------------
+# fault injection on the loop's side of any backend
+# --------------------------------------------------------------------------
+
+
+class FaultyIO:
+    """Sensor and link faults injected between the loop and any :class:`RigIO` (SPEC 13).
+
+    The wrapped backend is the rig; this is what a bad cable, a noisy
+    sensor or a congested network does to what the loop sees. Sensor faults
+    (``stuck``, ``spike``, ``dropout``, ``drift``, ``noise``) alter each
+    reading; ``comms-loss`` makes reads and writes fail (a lost write never
+    reaches the rig) and ``comms-delay`` sleeps before the request. The fault
+    clock starts at the first write (the loop's first command) and advances
+    one period per read. Actuator faults act at the rig itself
+    (``pneumpc rig serve --fault``, or the in-process twin of ``--io sim``).
+
+    Parameters
+    ----------
+    io : RigIO
+        The backend (opened and closed through this wrapper).
+    faults : tuple of Fault
+        Of the kinds :data:`CLIENT_FAULT_KINDS`.
+    seed : int
+        Seed of the noise faults.
+
+    Raises
+    ------
+    PneumpcInputError
+        A fault of another kind, naming it and where to inject it.
+    """
+
+    def __init__(self, io: Any, faults: "tuple[Fault, ...]", *, seed: int = 0) -> None:
+        bad = [f.spec for f in faults if f.kind not in CLIENT_FAULT_KINDS]
+        if bad:
+            raise PneumpcInputError(
+                f"fault(s) {', '.join(bad)} act on the rig's actuators: inject them where the "
+                f"hardware is, `pneumpc rig serve --fault ...`; `rig run --io modbus://` injects "
+                f"only sensor and link faults ({', '.join(CLIENT_FAULT_KINDS)})")
+        import numpy as np
+
+        self.io = io
+        self.faults = tuple(faults)
+        self.circuit = io.circuit
+        self.Ts = float(io.Ts)
+        self._held: dict[str, float] = {}
+        self._rng = np.random.default_rng(seed + 1)
+        self._k_first: int | None = None
+        self._k = 0
+
+    def __getattr__(self, name: str) -> Any:   # reconnects, advances_on_read, client, ...
+        if name == "io":
+            raise AttributeError(name)
+        return getattr(self.io, name)
+
+    def _fault_time(self) -> float:
+        return math.nan if self._k_first is None else (self._k - self._k_first) * self.Ts
+
+    def _link(self, what: str) -> None:
+        t = self._fault_time()
+        for f in self.faults:
+            if math.isfinite(t) and f.active(t):
+                if f.kind == "comms-loss":
+                    raise RigIOError(f"{what}: no reply from the rig (comms-loss fault)")
+                if f.kind == "comms-delay":
+                    time.sleep(f.value * 1e-3)
+
+    def open(self) -> None:
+        self.io.open()
+
+    def read(self) -> Reading:
+        t0 = time.perf_counter()
+        self._k += 1
+        self._link("read")
+        r = self.io.read()
+        meas = apply_sensor_faults(r.meas, self._fault_time(), self.faults, self._held, self._rng)
+        return Reading(meas, r.k, r.energy, r.y_true, r.v_true, r.status, time.perf_counter() - t0)
+
+    def write(self, outputs: Outputs) -> float:
+        t0 = time.perf_counter()
+        if self._k_first is None:
+            self._k_first = self._k
+        self._link("write")
+        self.io.write(outputs)
+        return time.perf_counter() - t0
+
+    def safe(self) -> None:
+        self.io.safe()
+
+    def close(self) -> None:
+        self.io.close()
+
+    def events(self) -> list[Any]:
+        return self.io.events()
+
 
 def open_io(spec: str, circuit: str, params: Any, options: Any = None, *,
             faults: "tuple[Fault, ...]" = (), seed: int = 0) -> Any:
-    """The backend named by ``--io`` (``sim`` or ``modbus://HOST:PORT``), not yet opened."""
+    """The backend named by ``--io`` (``sim`` or ``modbus://HOST:PORT``), not yet opened.
+
+    ``sim``: the faults act inside the twin (sensors, actuators, link). Modbus: the
+    sensor and link faults are injected by a :class:`FaultyIO` around the client
+    (actuator faults belong to the rig, ``pneumpc rig serve --fault``).
+    """
     if str(spec).strip().lower() == "sim":
         return SimIO(circuit, params, options, faults=faults, seed=seed)
     host, port = parse_io_url(spec)
-    return ModbusIO(host, port, circuit, float(params.timing.Ts), faults=faults, seed=seed)
+    io = ModbusIO(host, port, circuit, float(params.timing.Ts))
+    return FaultyIO(io, faults, seed=seed) if faults else io

@@ -1,6 +1,6 @@
 """The real-time loop: a registry experiment against a rig at Ts = 10 ms (SPEC 13).
 
-:func:`run_on_rig` is ``pneumpc rig run``. Per sample ``k`` (absolute
+:class:`RigLoop` (front door :func:`run_on_rig`) is ``pneumpc rig run``. Per sample ``k`` (absolute
 deadline ``t_0 + k Ts``: coarse sleep, then spin for the last stretch):
 
 1. write the outputs decided in the previous period (the software delay is
@@ -43,7 +43,7 @@ from pneumpc.loop import ControlLoop, StuckSensorDetector, n_samples
 from pneumpc.rig.io import RigIOError
 from pneumpc.signals import OUTPUTS_OFF
 
-__all__ = ["run_on_rig", "RigRun", "loop_summary", "LOOP_COLUMNS"]
+__all__ = ["run_on_rig", "RigLoop", "RigRun", "loop_summary", "LOOP_COLUMNS"]
 
 #: extra columns of a rig run's time series [ms, -]
 LOOP_COLUMNS = ("period_ms", "compute_ms", "io_ms", "rig_k", "overrun")
@@ -206,116 +206,99 @@ def _sleep_until(deadline: float) -> float:
             return now
 
 
-def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | None = None,
-               force: bool = False, csv: bool = False, figures: bool = True,
-               realtime: bool = True, faults: tuple = (), max_link_loss_s: float = 1.0,
-               progress: Callable[[int, int], None] | None = None,
-               stop: threading.Event | None = None) -> RigRun:
-    """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
+class RigLoop:
+    """The real-time loop of one run: timing, overruns, recording (see the module docstring).
 
-    Parameters
-    ----------
-    cfg : ExperimentConfig
-        The experiment (controller, setpoint, circuit).
-    io : RigIO
-        The backend (:func:`pneumpc.rig.io.open_io`); opened and closed here.
-    out_dir : path
-        Run folder (as ``pneumpc run``).
-    duration_s : float, optional
-        Tracking duration [s] (default: the experiment's).
-    realtime : bool
-        Absolute 10 ms deadlines (default). False runs back to back (tests:
-        with ``--io sim`` a run then equals ``pneumpc run`` sample for sample).
-    faults : tuple of Fault
-        Recorded in metrics.json (the backend injects them).
-    max_link_loss_s : float
-        Stop safely after this long without a successful read [s].
-    stop : threading.Event, optional
-        Set it to end the run early (safe state, data kept).
-
-    Raises
-    ------
-    PneumpcInputError
-        Bad duration, an unwritable or occupied ``out_dir``, an unreachable rig.
-    KeyboardInterrupt
-        After the outputs went off and the record was saved (incomplete).
+    Build it (checks the duration and the run folder, builds the controller,
+    nothing touches the rig yet), then :meth:`run`. :func:`run_on_rig` does
+    both. Parameters as :func:`run_on_rig`.
     """
-    from pneumpc.experiments.build import make_parts
-    from pneumpc.experiments.config import config_fingerprint, config_to_toml
-    from pneumpc.experiments.records import RunRecorder, prepare_run_dir, write_run
-    from pneumpc.experiments.runner import run_metrics
 
-    Ts = float(cfg.params.timing.Ts)
-    if duration_s is None:
-        n_steps = cfg.n_steps
-    else:
-        if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
-            raise PneumpcInputError(f"--duration {duration_s!r} must be a number of seconds > 0")
-        n_steps = min(n_samples(duration_s, Ts), cfg.n_steps)
-    run_dir = prepare_run_dir(out_dir, force=force)
-    _, controller, supervisor, setpoint = make_parts(cfg)
-    check_pairing(controller, cfg.circuit, Ts)
-    det = StuckSensorDetector(cfg.circuit, cfg.params, getattr(controller, "d", cfg.params.timing.delay))
-    loop = ControlLoop(controller, setpoint, n_steps=n_steps, Ts=Ts, circuit=cfg.circuit,
-                       supervisor=supervisor, detector=det)
-    loop.warmup()
-    io.open()                                   # unreachable rig: PneumpcInputError, exit 2
-    loop.start()
+    def __init__(self, cfg: Any, io: Any, out_dir: str | Path, *,
+                 duration_s: float | None = None, force: bool = False, csv: bool = False,
+                 figures: bool = True, realtime: bool = True, faults: tuple = (),
+                 max_link_loss_s: float = 1.0, progress: Callable[[int, int], None] | None = None,
+                 stop: threading.Event | None = None) -> None:
+        from pneumpc.experiments.build import make_parts
+        from pneumpc.experiments.records import prepare_run_dir
 
-    fp = config_fingerprint(cfg)
-    rec = RunRecorder(run_dir, experiment=cfg.name, fingerprint=fp, chunk_rows=500)
-    rec.start(config_to_toml(cfg), circuit=cfg.circuit, n_steps=n_steps,
-              overrides=list(cfg.overrides), rig=True)
-    writer = _Writer(rec)
-    writer.start()
+        self.cfg, self.io = cfg, io
+        self.Ts = Ts = float(cfg.params.timing.Ts)
+        if duration_s is None:
+            n_steps = cfg.n_steps
+        else:
+            if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) \
+                    or duration_s <= 0:
+                raise PneumpcInputError(f"--duration {duration_s!r} must be a number of seconds > 0")
+            n_steps = min(n_samples(duration_s, Ts), cfg.n_steps)
+        self.n_steps = n_steps
+        self.csv, self.figures, self.realtime = csv, figures, realtime
+        self.faults, self.max_link_loss_s = tuple(faults), float(max_link_loss_s)
+        self.progress, self.stop = progress, stop
+        self.run_dir = prepare_run_dir(out_dir, force=force)
+        _, self.controller, supervisor, setpoint = make_parts(cfg)
+        check_pairing(self.controller, cfg.circuit, Ts)
+        det = StuckSensorDetector(cfg.circuit, cfg.params,
+                                  getattr(self.controller, "d", cfg.params.timing.delay))
+        self.loop = ControlLoop(self.controller, setpoint, n_steps=n_steps, Ts=Ts,
+                                circuit=cfg.circuit, supervisor=supervisor, detector=det)
+        self.is_vc = cfg.circuit == "VC"
+        self.rows = RowTable(COLUMNS + LOOP_COLUMNS)
+        self.e0: dict[str, float] | None = None     # energy at the first tracking sample
+        self.e_pre0: float | None = None            # energy at the first pre-charge sample
+        self.init_time = self.init_energy = 0.0
+        self.n_io_errors = 0
+        self.held: Any = None                        # the last good reading
+        self.writer: _Writer | None = None
 
-    rows = RowTable(COLUMNS + LOOP_COLUMNS)
-    is_vc = cfg.circuit == "VC"
-    e0: dict[str, float] | None = None
-    e_pre0: float | None = None
-    init_time = init_energy = 0.0
-    n_io_errors = 0
-    last_ok = time.perf_counter()
-    last_meas = None
-    pending = None                  # outputs to write at the next deadline
-    held: list[Any] = [None]        # the last good reading
-    status, reason = "complete", ""
-    interrupted: BaseException | None = None
-    rt = "none (back to back)"
-
-    def record(cmd: Any, reading: Any, period: float, compute: float, io_s: float,
-               overrun: bool) -> None:
-        nonlocal e0
-        if reading is None:          # no reading this sample: hold the last one (marked in fallback)
-            reading = held[0]
+    # ------------------------------------------------------------ recording
+    def _record(self, cmd: Any, reading: Any, period: float, compute: float, io_s: float,
+                overrun: bool) -> None:
+        """One tracking sample into the record (a missing reading holds the last one)."""
+        if reading is None:
+            reading = self.held
         e = reading.energy if reading is not None else {}
-        if e0 is None:
-            e0 = dict(e) if e else {}
+        if self.e0 is None:
+            self.e0 = dict(e) if e else {}
         nan = math.nan
-        row = sample_row(cmd, reading.meas if reading is not None else None, Ts=Ts, is_vc=is_vc,
-                         y_true=reading.y_true if reading else nan,
-                         v_true=reading.v_true if reading else nan, energy=e, energy0=e0)
+        row = sample_row(cmd, reading.meas if reading is not None else None, Ts=self.Ts,
+                         is_vc=self.is_vc, y_true=reading.y_true if reading else nan,
+                         v_true=reading.v_true if reading else nan, energy=e, energy0=self.e0)
         row.update({"period_ms": period * 1e3, "compute_ms": compute * 1e3, "io_ms": io_s * 1e3,
                     "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun)})
-        rows.add(row)
-        writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
+        self.rows.add(row)
+        self.writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
 
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)     # the writer thread gives the GIL back within 0.5 ms
-    if realtime:
-        rt = _realtime_scheduling()
-    t_start = time.perf_counter() + 0.02
-    i = 0
-    prev_wake = math.nan
-    try:
+    def _tracking_started(self, cmd: Any) -> None:
+        """VC: the pre-charge's time and energy, on disk before tracking is recorded."""
+        if cmd.tracking_started and self.is_vc:
+            self.init_time = self.loop.precharge_time_s
+            e = self.held.energy if self.held is not None else {}
+            self.init_energy = sum(e.values()) - (self.e_pre0 or 0.0)
+            self.writer.put(("status", {"init_time_s": self.init_time,
+                                        "init_energy_J": self.init_energy}))
+
+    def _safe(self, meas: Any, why: str, period: float, io_s: float, overrun: bool) -> Any:
+        """A safe sample decided by the rig loop (overrun, I/O error); recorded if tracking."""
+        cmd = self.loop.safe_command(meas, why)
+        if cmd.phase == "track":
+            self._record(cmd, None, period, 0.0, io_s, overrun)
+        return cmd
+
+    # ------------------------------------------------------------ the loop
+    def _loop(self) -> tuple[str, str]:
+        """The deadline loop; returns ``(status, reason)`` (exceptions propagate)."""
+        io, loop, Ts, realtime = self.io, self.loop, self.Ts, self.realtime
+        t_start = time.perf_counter() + 0.02
+        i = 0
+        prev_wake = math.nan
+        last_ok = time.perf_counter()
+        last_meas = None
+        pending = None                  # outputs to write at the next deadline
         io.safe()
         while not loop.done:
-            if stop is not None and stop.is_set():
-                status, reason = "incomplete", "stopped"
-                break
+            if self.stop is not None and self.stop.is_set():
+                return "incomplete", "stopped"
             deadline = t_start + i * Ts
             wake = _sleep_until(deadline) if realtime else time.perf_counter()
             period = wake - prev_wake if realtime else math.nan
@@ -330,7 +313,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                 last_ok = time.perf_counter()
             except RigIOError as exc:
                 reading, err = None, f"I/O error: {exc}"
-                n_io_errors += 1
+                self.n_io_errors += 1
                 if getattr(io, "advances_on_read", False):
                     try:            # the in-process twin keeps its clock through a lost link
                         io.read()
@@ -338,14 +321,12 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                         pass
             t_io = time.perf_counter()
             if err:
-                cmd = loop.safe_command(last_meas, err)
+                cmd = self._safe(last_meas, err, period, t_io - wake, False)
+                self._tracking_started(cmd)
                 pending = cmd.outputs
-                if cmd.phase == "track":
-                    record(cmd, None, period, 0.0, t_io - wake, False)
-                if time.perf_counter() - last_ok > max_link_loss_s:
-                    status, reason = "incomplete", (f"link lost for more than {max_link_loss_s:g} s; "
-                                                    f"stopped safely")
-                    break
+                if time.perf_counter() - last_ok > self.max_link_loss_s:
+                    return "incomplete", (f"link lost for more than {self.max_link_loss_s:g} s; "
+                                          f"stopped safely")
                 i += 1
                 if realtime:
                     # the failed request took its time-out: the deadlines it covered are safe
@@ -354,113 +335,192 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                     for _ in range(max(missed, 0)):
                         if loop.done:
                             break
-                        s_ = loop.safe_command(last_meas, err + " (deadline passed)")
-                        if s_.phase == "track":
-                            record(s_, None, math.nan, 0.0, 0.0, False)
+                        self._safe(last_meas, err + " (deadline passed)", math.nan, 0.0, False)
                         i += 1
                 continue
             last_meas = reading.meas
-            held[0] = reading
-            was_pre = loop.phase == "precharge"
-            if was_pre and e_pre0 is None:
-                e_pre0 = sum(reading.energy.values())
+            self.held = reading
+            if loop.phase == "precharge" and self.e_pre0 is None:
+                self.e_pre0 = sum(reading.energy.values())
             cmd = loop.decide(reading.meas)
             t_done = time.perf_counter()
-            if cmd.tracking_started and is_vc:
-                init_time = loop.precharge_time_s
-                init_energy = sum(reading.energy.values()) - (e_pre0 or 0.0)
-                writer.put(("status", {"init_time_s": init_time, "init_energy_J": init_energy}))
-            late = realtime and t_done > deadline + Ts
-            if late:
+            self._tracking_started(cmd)
+            if realtime and t_done > deadline + Ts:
                 # the decision missed its deadline: safe outputs, missed samples recorded as safe
-                pending = None
                 if cmd.phase == "track":
-                    record(cmd, reading, period, t_done - t_io, io_s, True)
+                    self._record(cmd, reading, period, t_done - t_io, io_s, True)
                 missed = int((t_done - deadline) // Ts)
                 for _ in range(missed - 1):
                     if loop.done:
                         break
-                    s = loop.safe_command(reading.meas, "overrun")
-                    if s.phase == "track":
-                        record(s, None, math.nan, 0.0, 0.0, True)
+                    self._safe(reading.meas, "overrun", math.nan, 0.0, True)
                 pending = OUTPUTS_OFF
                 i += missed
                 continue
             pending = cmd.outputs
             if cmd.phase == "track":
-                record(cmd, reading, period, t_done - t_io, io_s, False)
-                if progress is not None and cmd.k % 50 == 0:
-                    progress(cmd.k, n_steps)
+                self._record(cmd, reading, period, t_done - t_io, io_s, False)
+                if self.progress is not None and cmd.k % 50 == 0:
+                    self.progress(cmd.k, self.n_steps)
             i += 1
-        else:
-            # the last decision is written at the next deadline and held one period
-            if realtime:
-                _sleep_until(t_start + i * Ts)
-            try:
-                if pending is not None:
-                    io.write(pending)
-                if realtime:
-                    _sleep_until(t_start + (i + 1) * Ts)
-                io.read()
-            except RigIOError:
-                pass
-    except BaseException as exc:  # Ctrl-C, SIGTERM, a failure: outputs off first
-        io.safe()
-        interrupted = exc
-        status = "incomplete"
-        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
-    finally:
-        io.safe()
-        _restore_scheduling(rt)
-        sys.setswitchinterval(old_switch)
-        gc.enable()
-        gc.unfreeze()
-    events = list(getattr(getattr(io, "twin", None), "events", []))
-    reconnects = int(getattr(io, "reconnects", 0))
-    io.close()
-    writer.stop()
-
-    data = rows.arrays()
-    result = make_result(
-        dict(data), controller, circuit=cfg.circuit, Ts=Ts, n_steps=n_steps, init_time_s=init_time,
-        init_energy_J=init_energy,
-        energy_J={k: float(data[c][-1]) if data[c].size else math.nan
-                  for k, c in (("pump", "e_pump_J"), ("valve", "e_valve_J"), ("system", "e_system_J"))},
-        t_offset=0.0)
-    import pandas as pd
-
-    df = pd.DataFrame({c: data[c] for c in COLUMNS + LOOP_COLUMNS})
-    rec.close("incomplete", reason=reason or "loop finished; writing metrics", csv=False)
-    df.to_parquet(run_dir / "timeseries.parquet", index=False)   # the loop's record is authoritative
-    if csv:
-        df.to_csv(run_dir / "timeseries.csv", index=False)
-    metrics: dict[str, Any] = {}
-    if len(df) >= 2:
+        # the last decision is written at the next deadline and held one period
+        if realtime:
+            _sleep_until(t_start + i * Ts)
         try:
-            metrics = run_metrics(cfg, df, result)
-        except Exception as exc:  # noqa: BLE001 - a short or broken record still keeps its data
-            metrics = {"experiment": cfg.name, "circuit": cfg.circuit,
-                       "metrics_error": f"{type(exc).__name__}: {exc}"}
-    else:
-        metrics = {"experiment": cfg.name, "circuit": cfg.circuit}
-    metrics["loop"] = loop_summary(data, n_io_errors=n_io_errors, rt=rt, reconnects=reconnects)
-    metrics["rig"] = {
-        "io": type(io).__name__, "realtime": realtime, "faults": [f.spec for f in faults],
-        "stuck_detected": sorted({r.split(":")[1].split()[0] for r in data["fallback"]
-                                  if r.startswith("stuck sensor")}),
-        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "cpus": os.cpu_count(),
-        "recorder_error": repr(writer.error) if writer.error else "",
-    }
-    metrics = write_run(run_dir, cfg, metrics, status=status, reason=reason)
-    if figures and len(df) >= 2 and "rmse_mm" in metrics:
-        from pneumpc.experiments.figures import plot_test, save_figure
+            if pending is not None:
+                io.write(pending)
+            if realtime:
+                _sleep_until(t_start + (i + 1) * Ts)
+            io.read()
+        except RigIOError:
+            pass
+        return "complete", ""
 
-        save_figure(plot_test(df, metrics, title=f"{cfg.name} (rig)"), run_dir / f"{cfg.name}.png")
-    rec.update(status=status, reason=reason)
-    if interrupted is not None and not isinstance(interrupted, Exception):
-        raise interrupted
-    if isinstance(interrupted, Exception) and not isinstance(interrupted, RigIOError):
-        raise interrupted
-    return RigRun(run_dir, status, metrics, result, reason, events)
+    def run(self) -> RigRun:
+        """Open the rig, run the loop, write the run folder; the :class:`RigRun`.
 
+        Raises
+        ------
+        PneumpcInputError
+            An unreachable rig.
+        KeyboardInterrupt
+            After the outputs went off and the record was saved (incomplete).
+        """
+        from pneumpc.experiments.config import config_fingerprint, config_to_toml
+        from pneumpc.experiments.records import RunRecorder
+
+        cfg, io, loop = self.cfg, self.io, self.loop
+        loop.warmup()
+        io.open()                                   # unreachable rig: PneumpcInputError, exit 2
+        loop.start()
+        rec = RunRecorder(self.run_dir, experiment=cfg.name, fingerprint=config_fingerprint(cfg),
+                          chunk_rows=500)
+        rec.start(config_to_toml(cfg), circuit=cfg.circuit, n_steps=self.n_steps,
+                  overrides=list(cfg.overrides), rig=True)
+        self.writer = _Writer(rec)
+        self.writer.start()
+        interrupted: BaseException | None = None
+        rt = "none (back to back)"
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        old_switch = sys.getswitchinterval()
+        sys.setswitchinterval(0.0005)     # the writer thread gives the GIL back within 0.5 ms
+        if self.realtime:
+            rt = _realtime_scheduling()
+        try:
+            status, reason = self._loop()
+        except BaseException as exc:  # Ctrl-C, SIGTERM, a failure: outputs off first
+            io.safe()
+            interrupted = exc
+            status = "incomplete"
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+        finally:
+            io.safe()
+            _restore_scheduling(rt)
+            sys.setswitchinterval(old_switch)
+            gc.enable()
+            gc.unfreeze()
+        events = list(io.events()) if hasattr(io, "events") else []
+        reconnects = int(getattr(io, "reconnects", 0))
+        io.close()
+        self.writer.stop()
+        result, metrics = self._write(rec, status, reason, rt, reconnects)
+        if interrupted is not None and not isinstance(interrupted, Exception):
+            raise interrupted
+        if isinstance(interrupted, Exception) and not isinstance(interrupted, RigIOError):
+            raise interrupted
+        return RigRun(self.run_dir, status, metrics, result, reason, events)
+
+    def _write(self, rec: Any, status: str, reason: str, rt: str,
+               reconnects: int) -> tuple[ClosedLoopResult, dict[str, Any]]:
+        """The run folder: time series, metrics.json (with ``loop`` and ``rig``), figure."""
+        import pandas as pd
+
+        from pneumpc.experiments.records import write_run
+        from pneumpc.experiments.runner import run_metrics
+
+        cfg, run_dir, Ts = self.cfg, self.run_dir, self.Ts
+        data = self.rows.arrays()
+        result = make_result(
+            dict(data), self.controller, circuit=cfg.circuit, Ts=Ts, n_steps=self.n_steps,
+            init_time_s=self.init_time, init_energy_J=self.init_energy,
+            energy_J={k: float(data[c][-1]) if data[c].size else math.nan
+                      for k, c in (("pump", "e_pump_J"), ("valve", "e_valve_J"),
+                                   ("system", "e_system_J"))},
+            t_offset=0.0)
+        df = pd.DataFrame({c: data[c] for c in COLUMNS + LOOP_COLUMNS})
+        rec.close("incomplete", reason=reason or "loop finished; writing metrics", csv=False)
+        df.to_parquet(run_dir / "timeseries.parquet", index=False)   # the loop's record is authoritative
+        if self.csv:
+            df.to_csv(run_dir / "timeseries.csv", index=False)
+        metrics: dict[str, Any] = {}
+        if len(df) >= 2:
+            try:
+                metrics = run_metrics(cfg, df, result)
+            except Exception as exc:  # noqa: BLE001 - a short or broken record still keeps its data
+                metrics = {"experiment": cfg.name, "circuit": cfg.circuit,
+                           "metrics_error": f"{type(exc).__name__}: {exc}"}
+        else:
+            metrics = {"experiment": cfg.name, "circuit": cfg.circuit}
+        metrics["loop"] = loop_summary(data, n_io_errors=self.n_io_errors, rt=rt,
+                                       reconnects=reconnects)
+        metrics["rig"] = {
+            "io": type(self.io).__name__, "realtime": self.realtime,
+            "faults": [f.spec for f in self.faults],
+            "stuck_detected": sorted({r.split(":")[1].split()[0] for r in data["fallback"]
+                                      if r.startswith("stuck sensor")}),
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+            "cpus": os.cpu_count(),
+            "recorder_error": repr(self.writer.error) if self.writer.error else "",
+        }
+        metrics = write_run(run_dir, cfg, metrics, status=status, reason=reason)
+        if self.figures and len(df) >= 2 and "rmse_mm" in metrics:
+            from pneumpc.experiments.figures import plot_test, save_figure
+
+            save_figure(plot_test(df, metrics, title=f"{cfg.name} (rig)"), run_dir / f"{cfg.name}.png")
+        rec.update(status=status, reason=reason)
+        return result, metrics
+
+
+def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | None = None,
+               force: bool = False, csv: bool = False, figures: bool = True,
+               realtime: bool = True, faults: tuple = (), max_link_loss_s: float = 1.0,
+               progress: Callable[[int, int], None] | None = None,
+               stop: threading.Event | None = None) -> RigRun:
+    """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
+
+    A thin front door of :class:`RigLoop`.
+
+    Parameters
+    ----------
+    cfg : ExperimentConfig
+        The experiment (controller, setpoint, circuit).
+    io : RigIO
+        The backend (:func:`pneumpc.rig.io.open_io`); opened and closed here.
+    out_dir : path
+        Run folder (as ``pneumpc run``).
+    duration_s : float, optional
+        Tracking duration [s] (default: the experiment's); ``n_samples(duration_s, Ts)``
+        samples.
+    realtime : bool
+        Absolute 10 ms deadlines (default). False runs back to back (tests:
+        with ``--io sim`` a run then equals ``pneumpc run`` sample for sample).
+    faults : tuple of Fault
+        Recorded in metrics.json (the backend or a :class:`~pneumpc.rig.io.FaultyIO`
+        injects them).
+    max_link_loss_s : float
+        Stop safely after this long without a successful read [s].
+    stop : threading.Event, optional
+        Set it to end the run early (safe state, data kept).
+
+    Raises
+    ------
+    PneumpcInputError
+        Bad duration, an unwritable or occupied ``out_dir``, an unreachable rig.
+    KeyboardInterrupt
+        After the outputs went off and the record was saved (incomplete).
+    """
+    return RigLoop(cfg, io, out_dir, duration_s=duration_s, force=force, csv=csv,
+                   figures=figures, realtime=realtime, faults=faults,
+                   max_link_loss_s=max_link_loss_s, progress=progress, stop=stop).run()

@@ -8,7 +8,7 @@ device id 1) serves
 * coils 0..5 (read/write; FC 1, 5, 15): CV1, CV2, EV1, EV2, pump A on,
   pump B on (VC: coil 4 is the tank pump, coil 5 unused);
 * input registers 0..35 (FC 4): the sensors, energy meters and status of
-  :data:`pneumpc.rig.twin.REGISTERS` (``pneumpc rig registers`` prints them).
+  :data:`pneumpc.rig.registers.REGISTERS` (``pneumpc rig registers`` prints them).
 
 Rules a valve terminal keeps:
 
@@ -41,12 +41,12 @@ from typing import Any
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.rig.faults import Fault
-from pneumpc.rig.twin import N_REGISTERS, TwinEvent, TwinRig, encode_registers
+from pneumpc.rig.registers import DEVICE_ID, N_COILS, N_REGISTERS, encode_registers
+from pneumpc.rig.twin import TwinEvent, TwinRig
 from pneumpc.signals import Outputs
 
 __all__ = ["RigServer", "N_COILS"]
 
-N_COILS = 6
 _EXC_ILLEGAL_FUNCTION = 1
 _EXC_ILLEGAL_ADDRESS = 2
 _EXC_ILLEGAL_VALUE = 3
@@ -278,7 +278,7 @@ class RigServer:
 
     def _handle(self, unit: int, pdu: bytes, cid: int) -> bytes:
         fc = pdu[0]
-        if unit != 1:
+        if unit != DEVICE_ID:
             return bytes([fc | 0x80, _EXC_GATEWAY_TARGET])
         try:
             if fc == 0x01:
