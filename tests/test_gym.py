@@ -58,3 +58,21 @@ def test_random_trajectory_is_seeded():
     assert not np.array_equal(a, env.loop.windows[:, 0])
     with pytest.raises(ValueError, match="Discrete"):
         env.step(7)
+
+
+def test_one_plant_and_agent_across_episodes_and_no_silent_nan():
+    import dataclasses
+    import math
+
+    from pneumpc.errors import SimulationError
+
+    env = gym.make("pneumpc/VC-v0").unwrapped
+    plant, agent = env.plant, env.agent
+    o1, i1 = env.reset()
+    env.step(1)
+    o2, i2 = env.reset()                       # a second episode: same objects, same start
+    assert env.plant is plant and env.agent is agent
+    assert np.array_equal(o1, o2) and i1 == i2
+    env.meas = dataclasses.replace(env.meas, pa=math.nan)
+    with pytest.raises(SimulationError, match=r"non-finite observation \(pa\)"):
+        env._obs()

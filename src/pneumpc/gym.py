@@ -32,11 +32,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from pneumpc.errors import SimulationError
+from pneumpc.experiments.build import make_rig
 from pneumpc.loop import ControlLoop, HoldController, n_samples
 
-__all__ = ["PneumaticEnv", "ENV_IDS"]
+__all__ = ["PneumaticEnv", "ENV_IDS", "OBS_NAMES"]
 
 ENV_IDS = ("pneumpc/DPC-v0", "pneumpc/VC-v0")
+#: the observation's entries, in order (SI units)
+OBS_NAMES = ("y", "pa", "pb", "pt", "n_a", "n_b", "yd")
 _REFERENCE = {"DPC": "PTest5-Nm5", "VC": "VTest6"}
 
 
@@ -88,8 +92,11 @@ class PneumaticEnv(gym.Env):
         self.observation_space = spaces.Box(lo, hi, dtype=np.float64)
         self.action_space = spaces.Discrete(5)
         self._lo, self._hi = lo, hi
-        self.plant: Any = None
+        # one plant, supervisor and agent for every episode (reset() only resets them)
+        self.plant, self.supervisor = make_rig(cfg)
+        self.agent = HoldController(circuit, self.Ts)     # the agent in the controller's seat
         self.loop: ControlLoop | None = None
+        self.meas: Any = None
 
     # ------------------------------------------------------------------ helpers
     def _setpoint(self) -> tuple[Any, int]:
@@ -107,24 +114,33 @@ class PneumaticEnv(gym.Env):
         return arr, n_steps
 
     def _obs(self) -> np.ndarray:
+        """The observation at t_k (clipped into the bounds).
+
+        Raises
+        ------
+        SimulationError
+            A non-finite reading: the twin has no sensor faults, so a NaN here is a
+            broken simulation, never silently an observation of 0.
+        """
         m = self.meas
         k = min(self.loop.k, self.loop.n_steps - 1)
         pt = m.pt if self.circuit == "VC" else 0.0
         o = np.array([m.y, m.pa, m.pb, pt, m.n_a, m.n_b, self.loop.windows[k][0]], dtype=np.float64)
-        o = np.where(np.isfinite(o), o, 0.0)
+        bad = [n for n, v in zip(OBS_NAMES, o) if not math.isfinite(v)]
+        if bad:
+            raise SimulationError(
+                f"non-finite observation ({', '.join(bad)}) at t = {k * self.Ts:g} s of the "
+                f"{self.circuit} twin; the episode cannot go on (reset() starts a new one)",
+                last_good_state=m)
         return np.clip(o, self._lo, self._hi)
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        from pneumpc.experiments.build import make_parts
-
-        plant, _, supervisor, _ = make_parts(self.cfg)
-        self.plant = plant
+        plant = self.plant
         setpoint, n_steps = self._setpoint()
-        self.agent = HoldController(self.circuit, self.Ts)   # the agent in the controller's seat
         self.loop = ControlLoop(self.agent, setpoint, n_steps=n_steps, Ts=self.Ts,
-                                circuit=self.circuit, supervisor=supervisor)
+                                circuit=self.circuit, supervisor=self.supervisor)
         noise_seed = int(self.np_random.integers(2 ** 31)) if seed is not None else self.cfg.seed
         self.meas = plant.reset(seed=noise_seed) if seed is not None else plant.reset()
         self.loop.start()

@@ -24,23 +24,31 @@ tests) and the energy there.
 
 from __future__ import annotations
 
-import functools
 from typing import Any, Callable
 
 from pneumpc.experiments.config import ExperimentConfig, controller_kind
 from pneumpc.experiments.trajectory import standard_setpoint
 
-__all__ = ["build_closed_loop", "make_parts"]
+__all__ = ["build_closed_loop", "make_parts", "make_rig"]
+
+
+def make_rig(cfg: ExperimentConfig) -> tuple[Any, Any]:
+    """``(plant, supervisor or None)`` for ``cfg``: the circuit without its controller
+    (the Gymnasium environments put an agent in the controller's seat)."""
+    from pneumpc.control import TankSupervisor
+    from pneumpc.plant import make_plant
+
+    # the closed loop resets the plant without arguments: its noise seed is the plant's
+    plant = make_plant(cfg.circuit, cfg.params, cfg.plant, seed=cfg.seed)
+    supervisor = TankSupervisor(cfg.params.tank) if cfg.circuit == "VC" else None
+    return plant, supervisor
 
 
 def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], Any]]:
     """``(plant, controller, supervisor or None, setpoint)`` for ``cfg``."""
-    from pneumpc.control import DVMPC3P, DVMPC3V, TankSupervisor
-    from pneumpc.plant import make_plant
+    from pneumpc.control import DVMPC3P, DVMPC3V
 
-    plant = make_plant(cfg.circuit, cfg.params, cfg.plant)
-    # the closed loop resets the plant without arguments; seed the noise through it
-    plant.reset = functools.partial(type(plant).reset, plant, seed=cfg.seed)  # type: ignore[method-assign]
+    plant, supervisor = make_rig(cfg)
     kind = controller_kind(cfg.controller)  # the tagged controller choice (SPEC 5, 14)
     if kind == "dvmpc":
         ctrl_cls = DVMPC3P if cfg.circuit == "DPC" else DVMPC3V
@@ -51,7 +59,6 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
 
         base_cls = SlidingModeController if kind == "smc" else PIDPWMController
         controller = base_cls(cfg.controller, cfg.model_params, cfg.circuit)
-    supervisor = TankSupervisor(cfg.params.tank) if cfg.circuit == "VC" else None
     n = cfg.n_patterns
     idle = cfg.idle_s
 

@@ -64,7 +64,6 @@ from pneumpc.params import DEFAULT_PARAMS, SystemParams, params_to_dict, with_ov
 from pneumpc.plant.options import PlantOptions
 
 __all__ = [
-    "ControllerSettings",
     "ExperimentConfig",
     "apply_overrides",
     "parse_set_options",
@@ -82,11 +81,6 @@ __all__ = [
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
 SECTIONS = ("controller", "plant", "params", "model", "metrics")
 
-
-#: The controller section is the controllers' own validated dataclass
-#: (:class:`pneumpc.control.config.DVMPCConfig`); ``Np`` is re-derived from
-#: ``Nm * Ndelta`` whenever either changes.
-ControllerSettings = DVMPCConfig
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
 CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig}

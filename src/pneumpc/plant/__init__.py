@@ -28,8 +28,9 @@ __all__ = [
 ]
 
 
-def make_plant(circuit: str, params=None, options=None):
-    """``DPCPlant`` or ``VCPlant`` by name ("DPC" / "VC", case-insensitive)."""
+def make_plant(circuit: str, params=None, options=None, *, seed: int | None = 0):
+    """``DPCPlant`` or ``VCPlant`` by name ("DPC" / "VC", case-insensitive); ``seed`` is the
+    measurement-noise seed of :meth:`~pneumpc.plant.simulated.SimulatedPlant.reset`."""
     from pneumpc.errors import PneumpcConfigError
     from pneumpc.params import DEFAULT_PARAMS
 
@@ -37,7 +38,7 @@ def make_plant(circuit: str, params=None, options=None):
     cls = {"DPC": DPCPlant, "VC": VCPlant}.get(c)
     if cls is None:
         raise PneumpcConfigError(f"unknown circuit {circuit!r}; choose 'DPC' or 'VC'")
-    return cls(params if params is not None else DEFAULT_PARAMS, options)
+    return cls(params if params is not None else DEFAULT_PARAMS, options, seed=seed)
 
 
 def __getattr__(name):  # lazy: open-loop tools pull in pandas/matplotlib

@@ -42,6 +42,9 @@ class SimulatedPlant(Plant):
     options : PlantOptions
         Simulator options (sub-step, leakage, thermal model, noise,
         mismatch factors).
+    seed : int or None
+        Seed of the measurement noise when :meth:`reset` is given none
+        (default 0; an experiment passes its ``seed``).
 
     Attributes
     ----------
@@ -58,7 +61,7 @@ class SimulatedPlant(Plant):
     _dpc: ClassVar[bool] = False
 
     def __init__(self, params: SystemParams = DEFAULT_PARAMS,
-                 options: PlantOptions | None = None) -> None:
+                 options: PlantOptions | None = None, *, seed: int | None = 0) -> None:
         if not isinstance(params, SystemParams):
             raise PneumpcConfigError(
                 f"params must be a pneumpc.params.SystemParams, got {type(params).__name__}")
@@ -69,6 +72,9 @@ class SimulatedPlant(Plant):
                 f"options must be a pneumpc.plant.PlantOptions, got {type(options).__name__}")
         self.params = params
         self.options = options
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+            raise PneumpcInputError(f"seed = {seed!r} must be an integer or None")
+        self.seed = seed
         tm = params.timing
         self.Ts = float(tm.Ts)
         self.n_sub = options.steps_per_sample(self.Ts)
@@ -159,7 +165,8 @@ class SimulatedPlant(Plant):
         motors then follow the ARX from this speed with zero input),
         ``pa_meas``, ``pb_meas``, ``pt_meas`` initial RC-filter outputs [Pa]
         (default: settled, equal to the true pressure), ``seed`` of the
-        measurement-noise generator (default 0; None draws fresh entropy).
+        measurement-noise generator (default: the plant's ``seed``, 0 unless
+        given; None draws fresh entropy).
 
         Raises
         ------
@@ -204,7 +211,7 @@ class SimulatedPlant(Plant):
         n_b = num("n_b", 0.0) if self._dpc else 0.0
         if not self._dpc and num("n_b", 0.0) != 0.0:
             raise PneumpcInputError("VCPlant has no pump B: initial n_b must be 0")
-        seed = initial.get("seed", 0)
+        seed = initial.get("seed", self.seed)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise PneumpcInputError(f"seed = {seed!r} must be an integer or None")
         self._rng = np.random.default_rng(seed)
