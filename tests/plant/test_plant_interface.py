@@ -374,3 +374,25 @@ def test_plant_base_measure_is_additive_and_names_the_backend():
 
     with pytest.raises(NotImplementedError, match="Rig"):
         Rig().measure()  # an older backend still instantiates; measure() says what to do
+
+
+def test_the_noise_seed_is_the_plants_not_a_patched_reset():
+    """make_parts seeds the plant through its constructor (DESIGN 6: no instance patching)."""
+    import dataclasses
+
+    from pneumpc.experiments.build import make_parts
+    from pneumpc.experiments.config import apply_overrides
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.plant import make_plant
+
+    cfg = apply_overrides(get_experiment("PTest2"), {"plant.noise_y": 2e-6, "seed": 7})
+    plant = make_parts(cfg)[0]
+    assert "reset" not in vars(plant) and plant.seed == 7
+    ref = make_plant("DPC", cfg.params, cfg.plant)
+    a = [plant.reset()] + [plant.step(2) for _ in range(3)]
+    b = [ref.reset(seed=7)] + [ref.step(2) for _ in range(3)]
+    c = [ref.reset()] + [ref.step(2) for _ in range(3)]        # the default seed is 0
+    assert a == b and a != c
+    with pytest.raises(PneumpcInputError, match="seed = 'x'"):
+        make_plant("DPC", seed="x")
+    assert dataclasses.is_dataclass(a[0])
