@@ -466,7 +466,8 @@ class RigLoop:
         metrics["loop"] = loop_summary(data, n_io_errors=self.n_io_errors, rt=rt,
                                        reconnects=reconnects)
         metrics["rig"] = {
-            "io": type(self.io).__name__, "realtime": self.realtime,
+            # the backend's name, also behind a FaultyIO (as before it was a wrapper)
+            "io": type(getattr(self.io, "io", self.io)).__name__, "realtime": self.realtime,
             "faults": [f.spec for f in self.faults],
             "stuck_detected": sorted({r.split(":")[1].split()[0] for r in data["fallback"]
                                       if r.startswith("stuck sensor")}),
