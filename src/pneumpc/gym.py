@@ -32,29 +32,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pneumpc.loop import ControlLoop
+from pneumpc.errors import SimulationError
+from pneumpc.experiments.build import make_rig
+from pneumpc.loop import ControlLoop, HoldController, n_samples
 
-__all__ = ["PneumaticEnv", "ENV_IDS"]
+__all__ = ["PneumaticEnv", "ENV_IDS", "OBS_NAMES"]
 
 ENV_IDS = ("pneumpc/DPC-v0", "pneumpc/VC-v0")
+#: the observation's entries, in order (SI units)
+OBS_NAMES = ("y", "pa", "pb", "pt", "n_a", "n_b", "yd")
 _REFERENCE = {"DPC": "PTest5-Nm5", "VC": "VTest6"}
-
-
-class _Agent:
-    """The agent in the controller's seat (:class:`pneumpc.loop.Controller` protocol)."""
-
-    def __init__(self, circuit: str, Ts: float) -> None:
-        self.circuit = circuit
-        self.Ts = Ts
-        self.window_length = 1
-        self.next_mode = 1
-        self.last_solve = None
-
-    def reset(self) -> None:
-        self.next_mode = 1
-
-    def step(self, meas: Any, window: Any, pump_on: bool = False) -> int:
-        return self.next_mode
 
 
 class PneumaticEnv(gym.Env):
@@ -105,8 +92,11 @@ class PneumaticEnv(gym.Env):
         self.observation_space = spaces.Box(lo, hi, dtype=np.float64)
         self.action_space = spaces.Discrete(5)
         self._lo, self._hi = lo, hi
-        self.plant: Any = None
+        # one plant, supervisor and agent for every episode (reset() only resets them)
+        self.plant, self.supervisor = make_rig(cfg)
+        self.agent = HoldController(circuit, self.Ts)     # the agent in the controller's seat
         self.loop: ControlLoop | None = None
+        self.meas: Any = None
 
     # ------------------------------------------------------------------ helpers
     def _setpoint(self) -> tuple[Any, int]:
@@ -116,7 +106,7 @@ class PneumaticEnv(gym.Env):
             n = self.cfg.n_patterns
             return (lambda t: standard_setpoint(t, n)), self.cfg.n_steps
         g = self.cfg.params.geometry
-        n_steps = int(round(self.duration_s / self.Ts)) + 1
+        n_steps = n_samples(self.duration_s, self.Ts)
         per = int(round(1.5 / self.Ts))
         levels = self.np_random.uniform(g.y_min + 0.01, g.y_max - 0.01,
                                         size=n_steps // per + 2)
@@ -124,31 +114,37 @@ class PneumaticEnv(gym.Env):
         return arr, n_steps
 
     def _obs(self) -> np.ndarray:
+        """The observation at t_k (clipped into the bounds).
+
+        Raises
+        ------
+        SimulationError
+            A non-finite reading: the twin has no sensor faults, so a NaN here is a
+            broken simulation, never silently an observation of 0.
+        """
         m = self.meas
         k = min(self.loop.k, self.loop.n_steps - 1)
         pt = m.pt if self.circuit == "VC" else 0.0
         o = np.array([m.y, m.pa, m.pb, pt, m.n_a, m.n_b, self.loop.windows[k][0]], dtype=np.float64)
-        o = np.where(np.isfinite(o), o, 0.0)
+        bad = [n for n, v in zip(OBS_NAMES, o) if not math.isfinite(v)]
+        if bad:
+            raise SimulationError(
+                f"non-finite observation ({', '.join(bad)}) at t = {k * self.Ts:g} s of the "
+                f"{self.circuit} twin; the episode cannot go on (reset() starts a new one)",
+                last_good_state=m)
         return np.clip(o, self._lo, self._hi)
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        from pneumpc.experiments.build import make_parts
-
-        plant, _, supervisor, _ = make_parts(self.cfg)
-        self.plant = plant
+        plant = self.plant
         setpoint, n_steps = self._setpoint()
-        self.agent = _Agent(self.circuit, self.Ts)
         self.loop = ControlLoop(self.agent, setpoint, n_steps=n_steps, Ts=self.Ts,
-                                circuit=self.circuit, supervisor=supervisor)
+                                circuit=self.circuit, supervisor=self.supervisor)
         noise_seed = int(self.np_random.integers(2 ** 31)) if seed is not None else self.cfg.seed
         self.meas = plant.reset(seed=noise_seed) if seed is not None else plant.reset()
         self.loop.start()
-        sup = self.loop.supervisor
-        while self.loop.phase == "precharge" and not (self.meas.pt >= sup.tank.precharge_Pa):
-            cmd = self.loop.decide(self.meas)           # M1, pump on: the circuit's pre-charge
-            self.meas = plant.step(cmd.mode, cmd.pump_on)
+        self.meas = self.loop.run_precharge(self.meas, plant.step)  # M1, pump on: the circuit's
         self.e0 = plant.energy()
         self._e_prev = self.e0["system"]
         info = {"precharge_s": self.loop.precharge_time_s, "t_s": 0.0}

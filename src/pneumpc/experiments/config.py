@@ -58,11 +58,11 @@ from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
 from pneumpc.experiments.variants import READINGS, VARIANT_KEYS, VARIANTS
+from pneumpc.loop import n_samples
 from pneumpc.params import DEFAULT_PARAMS, SystemParams, params_to_dict, with_overrides
 from pneumpc.plant.options import PlantOptions
 
 __all__ = [
-    "ControllerSettings",
     "ExperimentConfig",
     "apply_overrides",
     "parse_set_options",
@@ -83,11 +83,6 @@ __all__ = [
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
 SECTIONS = ("controller", "plant", "params", "model", "metrics")
 
-
-#: The controller section is the controllers' own validated dataclass
-#: (:class:`pneumpc.control.config.DVMPCConfig`); ``Np`` is re-derived from
-#: ``Nm * Ndelta`` whenever either changes.
-ControllerSettings = DVMPCConfig
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
 CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig}
@@ -200,7 +195,7 @@ class ExperimentConfig:
     @property
     def n_steps(self) -> int:
         """Number of control samples of the tracking phase."""
-        return int(round(self.duration_s / self.params.timing.Ts)) + 1
+        return n_samples(self.duration_s, self.params.timing.Ts)
 
 
 # --------------------------------------------------------------------------

@@ -62,8 +62,9 @@ from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.config import apply_overrides, get_key, read_toml
 from pneumpc.experiments.fidelity import SHORT_TESTS, median_metrics, score_cells, twin_value
 from pneumpc.experiments.registry import get_experiment
+from pneumpc.runs.records import read_run
 from pneumpc.studies.engine import (
-    RUNS, STUDY_JSON, RunTask, dask_client, execute, prepare_study_dir, read_run, warm_numba, write_table,
+    RUNS, STUDY_JSON, RunTask, dask_client, execute, prepare_study_dir, warm_numba, write_table,
 )
 
 __all__ = ["CalibrationSpec", "load_calibration", "score_trial", "TrialScore", "calibrate",
@@ -274,7 +275,7 @@ def _configs(spec: CalibrationSpec, keys: Mapping[str, Any]) -> list[tuple[str, 
 def run_configs(client: Any, out: Path, spec: CalibrationSpec, keys: Mapping[str, Any]
                 ) -> dict[str, list[dict[str, Any]]]:
     """Run (or read back) every test x seed of ``keys``; test -> metrics per seed."""
-    from pneumpc.experiments.config import config_fingerprint
+    from pneumpc.experiments.fingerprint import config_fingerprint
 
     cfgs = _configs(spec, keys)
     found: dict[int, dict[str, Any]] = {}
@@ -350,7 +351,7 @@ def motor_stage(client: Any, out: Path, spec: CalibrationSpec, base: Mapping[str
     """
     import itertools
 
-    from pneumpc.experiments.config import config_fingerprint
+    from pneumpc.experiments.fingerprint import config_fingerprint
 
     keys = list(spec.motor)
     rows = []
