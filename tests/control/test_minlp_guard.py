@@ -1,6 +1,6 @@
 """Guard of the CasADi transcription (pneumpc.bench.minlp, DESIGN 4): its cost of a one-hot
 sequence equals the compiled rollout's, on the default reading (the controller's model of
-the registry experiments) and on the literal one, so the MINLP benchmark solves the
+the registry experiments), the 0.2 one (breakaway friction) and the literal one, so the MINLP benchmark solves the
 controller's problem and cannot drift again (it once charged pump power while the motor
 coasted, D-P7, and lacked the breakaway friction rule, D-V2)."""
 
@@ -12,6 +12,7 @@ import pytest
 from pneumpc.control import layout as L
 from pneumpc.control.predict_nb import acceleration_at, rollout_nb
 from pneumpc.experiments.build import make_parts
+from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.registry import get_experiment
 from pneumpc.params import DEFAULT_PARAMS
 
@@ -21,12 +22,16 @@ ca = pytest.importorskip("casadi")
 minlp = pytest.importorskip("pneumpc.bench.minlp")
 
 
-def _default_mp(circuit):
-    _, ctrl, _, _ = make_parts(get_experiment("PTest5" if circuit == L.DPC else "VTest6"))
+def _reading_mp(circuit, variant=None):
+    cfg = get_experiment("PTest5" if circuit == L.DPC else "VTest6")
+    if variant is not None:
+        cfg = apply_overrides(cfg, {"variant": variant})
+    _, ctrl, _, _ = make_parts(cfg)
     return ctrl.mp
 
 
-READINGS = {"default": _default_mp, "literal": lambda c: L.model_array(DEFAULT_PARAMS),
+READINGS = {"default": _reading_mp, "rig-0.2": lambda c: _reading_mp(c, "rig-0.2"),
+            "literal": lambda c: L.model_array(DEFAULT_PARAMS),
             "substeps": lambda c: L.model_array(DEFAULT_PARAMS, substeps=3,
                                                 friction_rule="breakaway")}
 
@@ -35,8 +40,8 @@ READINGS = {"default": _default_mp, "literal": lambda c: L.model_array(DEFAULT_P
 @pytest.mark.parametrize("circuit", [L.DPC, L.VC])
 def test_casadi_cost_of_a_one_hot_sequence_equals_rollout_nb(circuit, reading):
     mp = READINGS[reading](circuit)
-    if reading == "default":
-        assert mp[L.M_FRULE] != 0.0        # the default reading uses the breakaway rule (D-V2)
+    if reading == "rig-0.2":
+        assert mp[L.M_FRULE] != 0.0        # the 0.2 reading uses the breakaway rule (D-V2)
     rng = np.random.default_rng(11 + 7 * circuit + len(reading))
     nm, nd = 3, 2
     fns = {}

@@ -25,7 +25,9 @@ import pandas as pd
 from pneumpc._version import __version__
 from pneumpc.report.comparison import add_comparison_section
 from pneumpc.report.doc import Doc, Table, fmt, to_html, to_markdown
-from pneumpc.report.fidelity import add_fidelity_sections, saving_line
+from pneumpc.report.fidelity import (
+    add_fidelity_sections, add_published_section, add_readings_section, saving_line,
+)
 from pneumpc.report.tables import (
     SAVING_CYCLES,
     energy_table,
@@ -45,7 +47,7 @@ __all__ = ["build_report", "SAVING_CYCLES", "load_run"]
 
 def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pneumpc reproduction report",
                  info: dict[str, Any] | None = None, variant: str = "rig",
-                 literal: Sequence[str] = ()) -> dict[str, Path]:
+                 literal: Sequence[str] = (), extra: Sequence[str] = ()) -> dict[str, Path]:
     """Write ``report.md``, ``report.html``, ``tables/*.csv`` and ``figures/*.png`` in ``out_dir``.
 
     Parameters
@@ -63,6 +65,10 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
     literal : sequence of str
         Run names of the literal reading beside it (``NAME@literal``), for the
         "Literal reading" and "Fidelity to the rig" sections.
+    extra : sequence of str
+        Further run names read for the comparisons: the short tests on more seeds
+        (``NAME@seed1``) and the other readings (``NAME@rig-0.2``), for the
+        "Published and reproduced" and readings sections (SPEC 16.4).
 
     Returns
     -------
@@ -88,7 +94,7 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
             missing.append(f"{n}: status {r['status']} ({r['reason'] or 'interrupted'}); "
                            "metrics below cover what was recorded")
         runs[n] = r
-    for n in literal:
+    for n in (*literal, *extra):
         r = load_run(out, n)
         if r is not None and r["metrics"] is not None:
             runs[n] = r
@@ -128,7 +134,9 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
         doc.ul(missing)
     doc.p(f"Reading of the source: **{variant}** (SPEC 10.2; `--variant literal` gives the printed "
           "reading, docs/fidelity.md).")
+    add_published_section(doc, runs, tables, variant)
     add_fidelity_sections(doc, out, runs, tables, variant)
+    add_readings_section(doc, runs, variant)
 
     # ---------------- per-circuit tables
     for circuit, label in (("DPC", "DPC with DVMPC3P"), ("VC", "VC with DVMPC3V")):

@@ -83,8 +83,10 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
     """
     import dataclasses
 
-    from pneumpc.experiments.fidelity import PUBLISHED
-    from pneumpc.report.fidelity import literal_name
+    from pneumpc.experiments.fidelity import PUBLISHED, SHORT_TESTS
+    from pneumpc.report.fidelity import (
+        EXTRA_SEEDS, OTHER_READINGS, literal_name, reading_name, seed_name,
+    )
 
     chosen = list(names) if names else list(QUICK_SET if quick else FULL_SET)
 
@@ -105,10 +107,21 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
         return cfg
 
     out = [make(n, variant) for n in chosen]
-    if not names and out and out[0].variant != "literal":
+    if not names and out:
+        main = out[0].variant
         for cfg in list(out):
-            if cfg.name in PUBLISHED:
-                out.append(dataclasses.replace(make(cfg.name, "literal"), name=literal_name(cfg.name)))
+            if cfg.name in SHORT_TESTS:  # SPEC 16.4: each short test on three seeds
+                for s in EXTRA_SEEDS:
+                    out.append(dataclasses.replace(apply_overrides(cfg, {"seed": cfg.seed + s}),
+                                                   name=seed_name(cfg.name, s)))
+        for reading in OTHER_READINGS:  # the other readings of the published tests, beside it
+            if reading == main:
+                continue
+            for cfg in list(out):
+                if cfg.name in PUBLISHED:
+                    name = (literal_name(cfg.name) if reading == "literal"
+                            else reading_name(cfg.name, reading))
+                    out.append(dataclasses.replace(make(cfg.name, reading), name=name))
     if not quick and not names:
         # the report's payload-robustness runs (SPEC 14, report/comparison.py)
         from pneumpc.report.comparison import payload_configs
@@ -323,8 +336,9 @@ def reproduce(
                 info["rig parameters"] = (f"{params_file} ({_param_changes(configs[0].params)})"
                                           if configs else str(params_file))
             lit = [c.name for c in configs if c.name.endswith(LITERAL_SUFFIX)]
-            main = [c.name for c in configs if not is_payload(c.name) and c.name not in lit]
-            report = build_report(out, main, info=info, literal=lit,
+            extra = [c.name for c in configs if "@" in c.name and c.name not in lit]
+            main = [c.name for c in configs if not is_payload(c.name) and "@" not in c.name]
+            report = build_report(out, main, info=info, literal=lit, extra=extra,
                                   variant=configs[0].variant if configs else "rig")
         except Exception:
             if not interrupted:
