@@ -69,7 +69,7 @@ def test_casadi_cost_of_a_one_hot_sequence_equals_rollout_nb(circuit, reading):
 def test_the_guard_sees_a_pump_charged_while_coasting():
     """The guard can fail: a prediction that charges pump power with the pump off differs
     (DPC, M1 after a pump-on history, energy weight on the pump only)."""
-    mp = _default_mp(L.DPC)
+    mp = _reading_mp(L.DPC)
     rng = np.random.default_rng(3)
     prob = random_problem(rng, L.DPC, 2, 3, d=0, weights=(0.0, 0.0, 1.0, 0.0))
     J, pack = minlp.cost_function(L.DPC, 2, 3, 0, mp)
