@@ -14,7 +14,7 @@ from pneumpc.errors import PneumpcConfigError
 from pneumpc.report.comparison import (
     COMPARED,
     MSSE_MAX_MM,
-    PAYLOAD_MASSES_KG,
+    PAYLOAD_FACTORS,
     add_comparison_section,
     choose_gains,
     is_payload,
@@ -63,13 +63,13 @@ def test_baselines_are_registered_and_reproduced():
 def test_payload_runs_change_the_plant_only():
     cfgs = payload_configs(["DPC-SMC", "PTest5"])
     assert [c.name for c in cfgs] == [payload_name(n, m) for n in ("DPC-SMC", "PTest5")
-                                      for m in PAYLOAD_MASSES_KG if m != 1.0]
+                                      for m in PAYLOAD_FACTORS if m != 1.0]
     base = get_experiment("PTest5")
     for c in cfgs:
-        m = float(c.name.rsplit("_M", 1)[1])
-        assert c.plant.mass_scale == pytest.approx(m / 1.0)
+        f = float(c.name.rsplit("_x", 1)[1])
+        assert c.plant.mass_scale == pytest.approx(f)
         # the controller keeps its nominal model: params (and the model overrides) unchanged
-        assert c.params == base.params and c.params.geometry.M == 1.0
+        assert c.params == base.params
         if c.name.startswith("payload_PTest5"):
             assert c.controller == base.controller and c.model == base.model
 
@@ -171,16 +171,16 @@ def test_comparison_section_from_measured_numbers(tmp_path):
     assert "PTest5-Nm5 is at least as good" in text
     pay = next(t for t in tables if t.name == "payload_DPC").frame
     smc = pay[pay["controller"] == "SMC"].iloc[0]
-    assert smc["M = 1 kg"] == "4.00 / 0.50" and smc["M = 2 kg"] == "6.00 / # stalled"
+    assert smc["M = 1 x nominal"] == "4.00 / 0.50" and smc["M = 2 x nominal"] == "6.00 / # stalled"
     assert (tmp_path / "payload_robustness.png").exists()
-    assert "DPC SMC: RMSE 4.00-4.00 mm; stalled at M = 2 kg." in text
+    assert "DPC SMC: RMSE 4.00-4.00 mm; stalled at M = 2 x nominal." in text
 
 
 def test_every_compared_name_is_registered():
     for comp in COMPARED.values():
         for _, n in comp:
             assert get_experiment(n).name == n
-    assert math.isclose(PAYLOAD_MASSES_KG[2], 1.0)
+    assert math.isclose(PAYLOAD_FACTORS[2], 1.0)
 
 
 def test_no_comparison_section_without_a_baseline(tmp_path):

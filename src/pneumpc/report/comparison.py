@@ -4,11 +4,11 @@
   published settings (PTest5 / VTest6) and with the long horizon
   (PTest5-Nm5 / VTest6-Nm5), and the two baselines;
 * :func:`payload_configs` -- the payload-robustness runs: the plant's moving
-  mass M set to each of :data:`PAYLOAD_MASSES_KG` with the plant-only
-  mismatch ``plant.mass_scale`` (every controller keeps its nominal model;
-  ``params.geometry.M`` would change the controller's model too), standard
-  7.5 s trajectory; the nominal mass reuses the main run. ``pneumpc
-  reproduce`` runs them (folders ``payload_NAME_M<kg>``);
+  mass M set to each of :data:`PAYLOAD_FACTORS` times the nominal mass with the
+  plant-only mismatch ``plant.mass_scale`` (every controller keeps its nominal
+  model; ``params.geometry.M`` would change the controller's model too),
+  standard 7.5 s trajectory; the nominal mass reuses the main run. ``pneumpc
+  reproduce`` runs them (folders ``payload_NAME_x<factor>``);
 * :func:`add_comparison_section` -- the report section "Controller
   comparison": the metrics table, the payload table and figure, and the
   findings, written from the measured numbers (so they cannot drift);
@@ -31,7 +31,7 @@ import pandas as pd
 from pneumpc.report.doc import Table
 from pneumpc.report.tables import load_run
 
-__all__ = ["COMPARED", "PAYLOAD_MASSES_KG", "payload_name", "payload_configs", "is_payload",
+__all__ = ["COMPARED", "PAYLOAD_FACTORS", "payload_name", "payload_configs", "is_payload",
            "add_comparison_section", "choose_gains", "plot_payload", "MSSE_MAX_MM", "RMSE_TIE_MM"]
 
 #: per circuit: (label, registry name), DVMPC first
@@ -41,8 +41,9 @@ COMPARED: dict[str, tuple[tuple[str, str], ...]] = {
     "VC": (("DVMPC published (VTest6)", "VTest6"), ("DVMPC long horizon (VTest6-Nm5)", "VTest6-Nm5"),
            ("SMC", "VC-SMC"), ("PID-PWM", "VC-PID")),
 }
-#: plant moving masses of the payload study [kg] (SPEC 14: 0.5-2x nominal)
-PAYLOAD_MASSES_KG: tuple[float, ...] = (0.5, 0.75, 1.0, 1.5, 2.0)
+#: plant moving masses of the payload study, as factors of the nominal mass ``params.geometry.M``
+#: [-] (SPEC 14: 0.5-2x nominal; the calibrated nominal is 0.641 kg, D-K3)
+PAYLOAD_FACTORS: tuple[float, ...] = (0.5, 0.75, 1.0, 1.5, 2.0)
 #: the tuning rule's bound on MSSE [mm] (the issue's 2 mm acceptance bound less a 0.5 mm margin)
 #: and its RMSE tie width [mm] (docs/baselines.md)
 MSSE_MAX_MM = 1.5
@@ -50,9 +51,9 @@ RMSE_TIE_MM = 0.2
 _PREFIX = "payload_"
 
 
-def payload_name(name: str, mass_kg: float) -> str:
-    """Run-folder name of experiment ``name`` with the plant mass ``mass_kg`` [kg]."""
-    return f"{_PREFIX}{name}_M{mass_kg:g}"
+def payload_name(name: str, factor: float) -> str:
+    """Run-folder name of experiment ``name`` with the plant mass ``factor`` x nominal [-]."""
+    return f"{_PREFIX}{name}_x{factor:g}"
 
 
 def is_payload(name: str) -> bool:
@@ -63,9 +64,9 @@ def is_payload(name: str) -> bool:
 def payload_configs(names: Sequence[str] | None = None) -> list[Any]:
     """The payload-robustness configurations (off-nominal masses only; nominal = the main run).
 
-    Each is the registry experiment with ``plant.mass_scale = M / M_nominal``
-    (``M_nominal = params.geometry.M``, 1 kg by default): the plant is
-    heavier or lighter, the controller's model is not.
+    Each is the registry experiment with ``plant.mass_scale`` set to a factor of
+    :data:`PAYLOAD_FACTORS` other than 1 (``M_nominal = params.geometry.M``): the plant
+    is heavier or lighter, the controller's model is not.
     """
     from pneumpc.experiments.config import apply_overrides
     from pneumpc.experiments.registry import get_experiment
@@ -75,14 +76,15 @@ def payload_configs(names: Sequence[str] | None = None) -> list[Any]:
     for n in chosen:
         base = get_experiment(n)
         m0 = float(base.params.geometry.M)
-        for m in PAYLOAD_MASSES_KG:
-            if math.isclose(m, m0):
+        for f in PAYLOAD_FACTORS:
+            if math.isclose(f, 1.0):
                 continue
-            cfg = apply_overrides(base, {"plant.mass_scale": m / m0})
+            cfg = apply_overrides(base, {"plant.mass_scale": f})
             out.append(dataclasses.replace(
-                cfg, name=payload_name(n, m),
-                description=f"{base.name} with the plant's moving mass {m:g} kg (plant.mass_scale = "
-                            f"{m / m0:g}); the controller keeps its nominal model (SPEC 14)"))
+                cfg, name=payload_name(n, f),
+                description=f"{base.name} with the plant's moving mass {f:g} x {m0:.3g} kg "
+                            f"(plant.mass_scale = {f:g}); the controller keeps its nominal model "
+                            "(SPEC 14)"))
     return out
 
 
@@ -138,7 +140,7 @@ _COLS = ["controller", "test", "RMSE [mm]", "MAE [mm]", "MSSE [mm]", "MOS [mm]",
 def plot_payload(rows: pd.DataFrame) -> Any:
     """RMSE and system energy against the plant mass, one panel column per circuit.
 
-    ``rows``: long-form payload table (columns ``circuit, controller, M_kg,
+    ``rows``: long-form payload table (columns ``circuit, controller, M_factor,
     rmse_mm, energy_J, stalled``). A run that did not make every move is
     drawn with an open marker. Returns the figure (never shown).
     """
@@ -149,18 +151,18 @@ def plot_payload(rows: pd.DataFrame) -> Any:
     for j, circuit in enumerate(("DPC", "VC")):
         sub = rows[rows["circuit"] == circuit]
         for i, (label, _) in enumerate(COMPARED[circuit]):
-            r = sub[sub["controller"] == label].sort_values("M_kg")
+            r = sub[sub["controller"] == label].sort_values("M_factor")
             if r.empty:
                 continue
             for k, col in enumerate(("rmse_mm", "energy_J")):
-                ax[k, j].plot(r["M_kg"], r[col], "-", color=f"C{i}", lw=1.2, label=label)
+                ax[k, j].plot(r["M_factor"], r[col], "-", color=f"C{i}", lw=1.2, label=label)
                 bad = r["stalled"].astype(bool).to_numpy()
-                ax[k, j].plot(r["M_kg"][~bad], r[col][~bad], "o", color=f"C{i}")
-                ax[k, j].plot(r["M_kg"][bad], r[col][bad], "o", mfc="white", color=f"C{i}")
-        ax[0, j].set_title(f"{circuit}: plant mass M (controllers keep the 1 kg model)")
+                ax[k, j].plot(r["M_factor"][~bad], r[col][~bad], "o", color=f"C{i}")
+                ax[k, j].plot(r["M_factor"][bad], r[col][bad], "o", mfc="white", color=f"C{i}")
+        ax[0, j].set_title(f"{circuit}: plant mass / nominal (controllers keep the nominal model)")
         ax[0, j].set_ylabel("RMSE [mm]")
         ax[1, j].set_ylabel("system energy [J]")
-        ax[1, j].set_xlabel("plant moving mass M [kg]")
+        ax[1, j].set_xlabel("plant moving mass M / nominal [-]")
         if ax[0, j].get_legend_handles_labels()[0]:  # a circuit with no runs has no legend
             ax[0, j].legend(fontsize=8, loc="best")
     return fig
@@ -221,7 +223,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     """Append the "Controller comparison" section (SPEC 14) to report ``doc``.
 
     Reads the compared runs ``out_dir/NAME`` and the payload runs
-    ``out_dir/payload_NAME_M<kg>``; adds its tables to ``tables`` (written
+    ``out_dir/payload_NAME_x<factor>``; adds its tables to ``tables`` (written
     as CSV by the report) and its figure to ``figs_dir``. Nothing is added
     unless a baseline run is present (``--quick`` runs none).
     """
@@ -266,7 +268,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     long_rows = []
     for circuit, comp in COMPARED.items():
         for lab, n in comp:
-            for mkg in PAYLOAD_MASSES_KG:
+            for mkg in PAYLOAD_FACTORS:
                 nn = n if math.isclose(mkg, 1.0) else payload_name(n, mkg)
                 r = runs.get(n) if nn == n else load_run(out_dir, nn)
                 if r is None or r.get("metrics") is None:
@@ -277,9 +279,9 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     if not long_rows:
         doc.p("(No payload-robustness runs in this folder: `pneumpc reproduce` without `--quick` makes them.)")
         return
-    lf = pd.DataFrame(long_rows, columns=["circuit", "controller", "test", "M_kg", "rmse_mm", "msse_mm",
+    lf = pd.DataFrame(long_rows, columns=["circuit", "controller", "test", "M_factor", "rmse_mm", "msse_mm",
                                           "mos_mm", "energy_J", "stalled", "unsettled_dwells"])
-    doc.h(3, "Payload robustness: plant mass 0.5-2 kg, every controller keeping its 1 kg model")
+    doc.h(3, "Payload robustness: plant mass 0.5-2x nominal, every controller keeping its nominal model")
     doc.p("The plant's moving mass is changed with the plant-only mismatch `plant.mass_scale`; every "
           "controller's model (DVMPC's prediction, and nothing else: the baselines have no model of the "
           "mass) stays nominal. Cells: RMSE [mm] / MSSE [mm]; `stalled` where a move was not made.")
@@ -291,8 +293,8 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
         for lab, n in COMPARED[circuit]:
             r = sub[sub["controller"] == lab]
             row = [lab]
-            for mkg in PAYLOAD_MASSES_KG:
-                x = r[np.isclose(r["M_kg"], mkg)]
+            for mkg in PAYLOAD_FACTORS:
+                x = r[np.isclose(r["M_factor"], mkg)]
                 if x.empty:
                     row.append("—")
                     continue
@@ -302,7 +304,7 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
                 row.append(f"{x['rmse_mm']:.2f} / {msse}" + (" stalled" if x["stalled"] else ""))
             cells.append(row)
         t = Table(f"payload_{circuit}", f"{circuit}: RMSE / MSSE against the plant mass",
-                  pd.DataFrame(cells, columns=["controller"] + [f"M = {m:g} kg" for m in PAYLOAD_MASSES_KG]))
+                  pd.DataFrame(cells, columns=["controller"] + [f"M = {m:g} x nominal" for m in PAYLOAD_FACTORS]))
         tables.append(t)
         doc.table(t)
     tables.append(Table("payload_robustness", "Payload robustness, every run", lf))  # CSV only
@@ -313,11 +315,11 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     worst = []
     for (circuit, lab), g in lf.groupby(["circuit", "controller"], sort=False):
         made = g[~g["stalled"]]
-        stalled = sorted(g[g["stalled"]]["M_kg"].tolist())
+        stalled = sorted(g[g["stalled"]]["M_factor"].tolist())
         s = f"{circuit} {lab}: RMSE {made['rmse_mm'].min():.2f}-{made['rmse_mm'].max():.2f} mm" if not made.empty \
             else f"{circuit} {lab}: no mass where every move was made"
         if stalled:
-            s += f"; stalled at M = {', '.join(f'{m:g}' for m in stalled)} kg"
+            s += f"; stalled at M = {', '.join(f'{m:g}' for m in stalled)} x nominal"
         worst.append(s + ".")
     doc.ul(worst)
 
