@@ -122,12 +122,14 @@ _TABLE += [
 #: studies/tune-*.toml with one rule for all four (docs/baselines.md); every other
 #: field keeps its SMCConfig / PIDConfig default
 BASELINE_GAINS: dict[str, dict[str, object]] = {
-    # studies/tune-dpc-smc.toml: 1080 runs, 148 feasible
-    "DPC-SMC": dict(lam=20.0, boundary_out=0.03, rest_samples=8, strong_above=0.5),
+    # studies/tune-dpc-smc.toml on the 0.2 twin (1080 runs), then studies/retune-dpc-smc.toml on
+    # the calibrated one (72 runs, D-K8); 0.2 gains: boundary_out=0.03, rest_samples=8
+    "DPC-SMC": dict(lam=20.0, boundary_out=0.045, rest_samples=12, strong_above=0.5),
     # studies/tune-vc-smc.toml: 1080 runs, 65 feasible
     "VC-SMC": dict(lam=60.0, boundary_out=0.35, rest_samples=4, strong_above=2.0),
-    # studies/tune-dpc-pid.toml: 1512 runs, 393 feasible
-    "DPC-PID": dict(Kp=300.0, Kd=10.0, Ki=20.0, pwm_period_s=0.02, exhaust_above_Pa=130e3),
+    # studies/tune-dpc-pid.toml on the 0.2 twin (1512 runs), then studies/retune-dpc-pid.toml on
+    # the calibrated one (108 runs, D-K8); 0.2 gains: Kp=300, pwm_period_s=0.02
+    "DPC-PID": dict(Kp=200.0, Kd=10.0, Ki=20.0, pwm_period_s=0.03, exhaust_above_Pa=130e3),
     # studies/tune-vc-pid.toml: 1512 runs, 93 feasible
     "VC-PID": dict(Kp=100.0, Kd=0.0, Ki=20.0, pwm_period_s=0.03, exhaust_above_Pa=130e3),
 }
