@@ -2,8 +2,8 @@
 
 Component models (:mod:`pneumpc.models`), parameters with the published
 defaults (:mod:`pneumpc.params`), digital-twin plants, discrete-valued MPC
-controllers, experiments and identification. See ``../shared/SPEC.md``
-section numbers cited throughout the code.
+controllers, experiments and identification. "SPEC n.m" cited throughout
+the code is section n.m of ``docs/reference.md`` in the repository.
 """
 
 from pneumpc import _numba_cache
