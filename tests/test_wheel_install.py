@@ -27,10 +27,17 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 
 #: what a clean copy of the repository leaves out: environments, build products, results
-_NOT_SOURCE = shutil.ignore_patterns(
-    ".git", ".venv", "venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
-    ".hypothesis", "results*", "*.nbi", "*.nbc",
-)
+_NOT_SOURCE_ANYWHERE = {".git", ".venv", "__pycache__", ".pytest_cache", ".hypothesis"}
+_NOT_SOURCE_AT_TOP = {"venv", "build", "dist"}
+
+
+def _not_source(folder: str, names: list[str]) -> set[str]:
+    top = Path(folder).resolve() == ROOT
+    return {
+        n for n in names
+        if n in _NOT_SOURCE_ANYWHERE or n.endswith((".egg-info", ".nbi", ".nbc"))
+        or (top and (n in _NOT_SOURCE_AT_TOP or n.startswith("results")))
+    }
 
 
 def _run(cmd: list[str], cwd: Path, env: dict[str, str], timeout: float) -> subprocess.CompletedProcess:
@@ -57,7 +64,7 @@ def installed(tmp_path_factory):
     """Build the wheel, install it in a fresh venv, run ``reproduce --quick`` from an empty folder."""
     base = tmp_path_factory.mktemp("wheel")
     src = base / "repo"
-    shutil.copytree(ROOT, src, ignore=_NOT_SOURCE)
+    shutil.copytree(ROOT, src, ignore=_not_source)
     wheels = base / "wheels"
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(src)],
          cwd=base, env=_clean_env(), timeout=600)
