@@ -117,7 +117,6 @@ def test_installed_wheel_reproduces_from_an_empty_folder(installed):
     assert float(rmse) == 4.22
 
 
-@pytest.mark.xfail(reason="report section of issue 16 not merged yet", strict=True)
 def test_report_shows_the_published_numbers(installed):
     # SPEC 16.4: "Published and reproduced" beside the twin; PTest5's published RMSE is 4.22 mm
     report = (installed["out"] / "report.md").read_text(encoding="utf-8")

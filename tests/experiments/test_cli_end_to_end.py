@@ -222,7 +222,8 @@ def test_reproduce_quick(tmp_path, capsys):
     # a second reproduce reuses the finished runs instead of overwriting them
     capsys.readouterr()
     assert _run(["reproduce", "--out", str(out), "--quick", "--quiet"]) == 0
-    assert "reused 10" in capsys.readouterr().out   # 6 runs and 4 literal-reading runs
+    # 6 runs, 2 more seeds of the 2 short tests, and 4 runs under each of rig-0.2 and literal
+    assert "reused 18" in capsys.readouterr().out
     # a different configuration in the same folder is refused without --force
     assert _run(["reproduce", "--out", str(out), "--only", "VC-long", "--quiet"]) == 2
     assert "--force" in capsys.readouterr().err

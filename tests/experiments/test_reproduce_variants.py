@@ -42,9 +42,15 @@ def test_reproduce_configs_add_the_literal_reading():
     assert "PTest5@literal" in names and "VC-long@literal" in names
     lit = {c.name: c for c in cfgs}["DPC-long@literal"]
     assert lit.variant == "literal" and lit.n_patterns == 4   # shortened like the quick main run
+    # SPEC 16.4: the short tests on seeds 1 and 2, and the 0.2 reading beside the default
+    assert {"PTest5@seed1", "PTest5@seed2", "VTest6@seed2", "DPC-long@rig-0.2"} <= set(names)
+    by = {c.name: c for c in cfgs}
+    assert by["PTest5@seed2"].seed == 2 and by["PTest5@seed2"].variant == "rig"
+    assert by["VC-long@rig-0.2"].variant == "rig-0.2"
+    assert not any(n.startswith(("DPC-long@seed", "VC-long@seed")) for n in names)
     only_lit = reproduce_configs(quick=True, variant="literal")
     assert all(c.variant == "literal" for c in only_lit)
-    assert not any(c.name.endswith("@literal") for c in only_lit)
+    assert not any(c.name.endswith(("@literal", "@rig-0.2")) for c in only_lit)
 
 
 @pytest.mark.slow

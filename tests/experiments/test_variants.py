@@ -67,7 +67,7 @@ def test_variant_is_applied_first_and_sets_every_key():
     for f in ("Nm", "Ndelta", "Np", "w_bi", "w_v", "w_p"):
         assert getattr(lit.controller, f) == getattr(base.controller, f)
     assert config_fingerprint(lit) != config_fingerprint(base)
-    with pytest.raises(PneumpcConfigError, match="'rig', 'literal'"):
+    with pytest.raises(PneumpcConfigError, match="'rig', 'rig-0.2', 'literal'"):
         apply_overrides(base, {"variant": "rigg"})
 
 

@@ -114,9 +114,9 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
                 for s in EXTRA_SEEDS:
                     out.append(dataclasses.replace(apply_overrides(cfg, {"seed": cfg.seed + s}),
                                                    name=seed_name(cfg.name, s)))
-        for reading in OTHER_READINGS:  # the other readings of the published tests, beside it
-            if reading == main:
-                continue
+        # the other readings of the published tests beside the default one (not beside a
+        # reading chosen with --variant, as before 0.3)
+        for reading in (OTHER_READINGS if main == "rig" else ()):
             for cfg in list(out):
                 if cfg.name in PUBLISHED:
                     name = (literal_name(cfg.name) if reading == "literal"
