@@ -45,6 +45,10 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
     if kind == "dvmpc":
         ctrl_cls = DVMPC3P if cfg.circuit == "DPC" else DVMPC3V
         controller = ctrl_cls(cfg.controller, cfg.model_params)  # model.* overrides: controller only
+    elif kind == "mpc":  # conventional MPC baseline (SPEC 19, issue 20)
+        from pneumpc.control.mpc import MPCController
+
+        controller = MPCController(cfg.controller, cfg.model_params, cfg.circuit)
     else:
         from pneumpc.control.pid import PIDPWMController
         from pneumpc.control.smc import SlidingModeController

@@ -56,6 +56,7 @@ import tomli_w
 from pneumpc.control.config import DVMPCConfig
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
+from pneumpc.control.mpc import MPCConfig  # SPEC 19 (issue 20)
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
@@ -88,11 +89,12 @@ SECTIONS = ("controller", "plant", "params", "model", "metrics")
 ControllerSettings = DVMPCConfig
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
-CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig}
+CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig,
+                                     "mpc": MPCConfig}  # "mpc": SPEC 19, issue 20
 
 
 def controller_kind(controller: Any) -> str:
-    """``"dvmpc"``, ``"smc"`` or ``"pid"`` for a controller settings object."""
+    """``"dvmpc"``, ``"smc"``, ``"pid"`` or ``"mpc"`` for a controller settings object."""
     for kind, cls in CONTROLLER_KINDS.items():
         if isinstance(controller, cls):
             return kind
@@ -148,7 +150,7 @@ class ExperimentConfig:
     circuit: str
     description: str
     n_patterns: int
-    controller: DVMPCConfig | SMCConfig | PIDConfig
+    controller: DVMPCConfig | SMCConfig | PIDConfig | MPCConfig
     plant: PlantOptions = field(default_factory=PlantOptions)
     params: SystemParams = DEFAULT_PARAMS
     metrics: MetricRules = field(default_factory=MetricRules)

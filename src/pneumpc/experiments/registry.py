@@ -13,6 +13,7 @@ PTest5-Nm5/-Nm6    DPC      PTest5 weights, Nm = 5 / 6, Ndelta = 3 (long horizon
 VTest6-Nm5/-Nm6    VC       VTest6 weights, Nm = 5 / 6, Ndelta = 3
 DPC-SMC, VC-SMC    both     sliding-mode baseline, 7.5 s (SPEC 14; gains: BASELINE_GAINS)
 DPC-PID, VC-PID    both     PID-PWM baseline, 7.5 s (SPEC 14; gains: BASELINE_GAINS)
+DPC-MPC, VC-MPC    both     conventional linear MPC baseline, 7.5 s (SPEC 19; BASELINE_GAINS)
 =================  =======  ==============================================================
 
 Names are case-insensitive. :func:`get_experiment` returns a frozen
@@ -26,6 +27,7 @@ import dataclasses
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.control.config import preset
+from pneumpc.control.mpc import MPCConfig
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
 from pneumpc.experiments.config import ExperimentConfig
@@ -129,22 +131,32 @@ BASELINE_GAINS: dict[str, dict[str, object]] = {
     "DPC-PID": dict(Kp=300.0, Kd=10.0, Ki=20.0, pwm_period_s=0.02, exhaust_above_Pa=130e3),
     # studies/tune-vc-pid.toml: 1512 runs, 93 feasible
     "VC-PID": dict(Kp=100.0, Kd=0.0, Ki=20.0, pwm_period_s=0.03, exhaust_above_Pa=130e3),
+    # conventional MPC (SPEC 19, issue 20): studies/tune-dpc-mpc.toml, studies/tune-vc-mpc.toml
+    "DPC-MPC": dict(horizon=20),
+    "VC-MPC": dict(horizon=20),
 }
 #: baseline name -> (circuit, kind)
 BASELINES: dict[str, tuple[str, str]] = {
     "DPC-SMC": ("DPC", "smc"), "VC-SMC": ("VC", "smc"), "DPC-PID": ("DPC", "pid"), "VC-PID": ("VC", "pid"),
+    "DPC-MPC": ("DPC", "mpc"), "VC-MPC": ("VC", "mpc"),  # SPEC 19, issue 20
+}
+#: baseline kind -> (settings class, what it is)
+_KINDS: dict[str, tuple[type, str]] = {
+    "smc": (SMCConfig, "sliding-mode control with discrete modes"),
+    "pid": (PIDConfig, "PID with PWM valve switching"),
+    "mpc": (MPCConfig, "conventional linear MPC (OSQP) with PWM modulation"),
 }
 
 
 def _baseline(name: str) -> ExperimentConfig:
     circuit, kind = BASELINES[name]
-    cls = SMCConfig if kind == "smc" else PIDConfig
+    cls, what = _KINDS[kind]
     ctrl = cls(**BASELINE_GAINS[name])
-    what = "sliding-mode control with discrete modes" if kind == "smc" else "PID with PWM valve switching"
     gains = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in BASELINE_GAINS[name].items())
     return ExperimentConfig(
         name=name, circuit=circuit, n_patterns=2, controller=ctrl, init_in_totals=circuit == "VC",
-        description=f"{circuit}, baseline {what}, {gains} (SPEC 14, docs/baselines.md)",
+        description=f"{circuit}, baseline {what}, {gains} "
+                    f"({'SPEC 19' if kind == 'mpc' else 'SPEC 14'}, docs/baselines.md)",
     )
 
 
