@@ -12,7 +12,7 @@ from pneumpc.control.minlp import available
 
 
 def test_run_benchmark_structure_and_exactness():
-    res = run_benchmark(circuits=("DPC",), horizons=((2, 3),), bonmin=False, n_steps=40)
+    res = run_benchmark(circuits=("DPC",), horizons=((2, 3),), bonmin=False, n_steps=40, mpc=False)
     rows = res["results"]
     assert {r["solver"] for r in rows} == {"bnb", "exhaustive"}
     keys = {"circuit", "Nm", "Ndelta", "Np", "solver", "median_ms", "p99_ms", "max_ms",
@@ -42,3 +42,16 @@ def test_bonmin_reports_or_skips():
     r = res["DPC"]
     assert r["solves"] == 2 and r["median_ms"] > 0
     assert r["failed"] == 2 or r["gap_max"] >= -1e-12      # never better than the exact optimum
+
+
+def test_mpc_benchmark_rows():
+    """The conventional MPC's QP timing rows (SPEC 19); timings are recorded, not asserted."""
+    from pneumpc.experiments.bench_mpc import mpc_benchmark
+
+    rows = mpc_benchmark(circuits=("DPC",), horizons=(10,), n_steps=40)
+    assert len(rows) == 1
+    r = rows[0]
+    assert r["circuit"] == "DPC" and r["horizon"] == 10 and r["solver"] == "osqp"
+    assert r["solves"] == 40 and r["failures"] == 0 and r["max_iter"] >= r["median_iter"] > 0
+    assert 0 < r["median_ms"] <= r["p99_ms"] <= r["max_ms"] and r["law_median_ms"] >= r["median_ms"]
+    json.dumps(rows)

@@ -8,6 +8,7 @@ import math
 import pandas as pd
 import pytest
 
+from pneumpc.control.mpc import MPCConfig
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
 from pneumpc.errors import PneumpcConfigError
@@ -51,12 +52,12 @@ def test_baselines_are_registered_and_reproduced():
     for name, (circuit, kind) in BASELINES.items():
         cfg = get_experiment(name.lower())
         assert cfg.circuit == circuit and cfg.n_patterns == 2 and not cfg.long
-        assert isinstance(cfg.controller, SMCConfig if kind == "smc" else PIDConfig)
+        assert isinstance(cfg.controller, {"smc": SMCConfig, "pid": PIDConfig, "mpc": MPCConfig}[kind])
         assert name in FULL_SET
     full = [c.name for c in reproduce_configs()]
     assert set(BASELINES) <= set(full)
     # the payload runs come with the full set only, never with --quick
-    assert sum(map(is_payload, full)) == 8 * 4
+    assert sum(map(is_payload, full)) == sum(len(c) for c in COMPARED.values()) * 4 == 10 * 4
     assert not any(is_payload(c.name) for c in reproduce_configs(quick=True))
 
 

@@ -13,22 +13,25 @@ import click
 @click.option("--no-bonmin", is_flag=True, help="Skip the CasADi + Bonmin comparison.")
 @click.option("--circuit", type=click.Choice(["DPC", "VC", "both"], case_sensitive=False),
               default="both", show_default=True, help="Which circuit(s) to benchmark.")
+@click.option("--no-mpc", is_flag=True, help="Skip the conventional MPC baseline's QP timings (SPEC 19).")
 @click.option("--out", type=click.Path(dir_okay=False, writable=True), default=None,
               help="Also write the JSON to this file.")
-def bench(as_json: bool, quick: bool, no_bonmin: bool, circuit: str, out: str | None) -> None:
+def bench(as_json: bool, quick: bool, no_bonmin: bool, circuit: str, out: str | None,
+          no_mpc: bool = False) -> None:
     """Time the DVMPC solvers on the problems of closed-loop runs on the plant.
 
     For DPC and VC and each (Nm, Ndelta) in (1,6), (2,3), (3,2), (3,3),
     (4,3), (5,3), (6,3): median, p99 and max solve time [ms] over the 750
     solves of the standard 7.5 s test, mean nodes, and whether the fast
-    solver matched the exhaustive optimum wherever that was run. Timings
-    are wall clock: on a loaded machine they are upper bounds.
+    solver matched the exhaustive optimum wherever that was run; beside them
+    the conventional MPC's OSQP solve times at horizons 10/20/40 ("mpc").
+    Timings are wall clock: on a loaded machine they are upper bounds.
     """
     from pneumpc.experiments.bench import run_benchmark
 
     circuits = ("DPC", "VC") if circuit.lower() == "both" else (circuit.upper(),)
     log = (lambda s: click.echo(s, err=True)) if as_json else click.echo
-    res = run_benchmark(quick=quick, circuits=circuits, bonmin=not no_bonmin, log=log)
+    res = run_benchmark(quick=quick, circuits=circuits, bonmin=not no_bonmin, mpc=not no_mpc, log=log)
     text = json.dumps(res, indent=2)
     if out:
         with open(out, "w") as fh:
@@ -46,6 +49,10 @@ def bench(as_json: bool, quick: bool, no_bonmin: bool, circuit: str, out: str | 
                    f"{r['mean_nodes']:8.0f} {str(r['exact']):>6}")
     click.echo("max* = max over problems of the best of repeated solves (compute-bound, "
                "without pre-emption by other jobs)")
+    for r in res.get("mpc", []):  # conventional MPC, SPEC 19
+        click.echo(f"{r['circuit']:7} MPC N={r['horizon']:3d} {'osqp':>10} {r['median_ms']:10.4f} "
+                   f"{r['p99_ms']:9.4f} {r['max_ms']:9.4f}  iterations median {r['median_iter']:.0f}, "
+                   f"failures {r['failures']}")
     if "bonmin" in res:
         click.echo(f"bonmin: {json.dumps(res['bonmin'])}")
     click.echo(f"machine: {json.dumps(res['machine'])}")

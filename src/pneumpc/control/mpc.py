@@ -428,9 +428,12 @@ class QPProblem:
         N [samples].
     config : MPCConfig
         Weights and solver tolerances.
+    **settings
+        Further OSQP settings, overriding the controller's (e.g. ``polishing=True``
+        for a high-accuracy reference solve).
     """
 
-    def __init__(self, horizon: int, config: MPCConfig) -> None:
+    def __init__(self, horizon: int, config: MPCConfig, **settings: Any) -> None:
         import osqp  # optional dependency (extra "mpc", in "all")
 
         N = int(horizon)
@@ -491,9 +494,10 @@ class QPProblem:
         self.u[m_eq:] = 1.0
         self.q = np.zeros(n)
         self.solver = osqp.OSQP()
-        self.solver.setup(self.P, self.q, self.A, self.l, self.u, verbose=False, warm_starting=True,
-                          polishing=False, eps_abs=config.qp_eps, eps_rel=config.qp_eps,
-                          max_iter=config.qp_max_iter, check_termination=10)
+        opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=config.qp_eps,
+                    eps_rel=config.qp_eps, max_iter=config.qp_max_iter, check_termination=10)
+        opts.update(settings)
+        self.solver.setup(self.P, self.q, self.A, self.l, self.u, **opts)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
         self._inaccurate = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
         self.last_x: np.ndarray | None = None

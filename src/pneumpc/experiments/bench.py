@@ -174,12 +174,13 @@ def machine_info() -> dict[str, Any]:
 
 def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "VC"),
                   horizons: tuple[tuple[int, int], ...] | None = None, bonmin: bool = True,
-                  n_steps: int | None = None,
+                  n_steps: int | None = None, mpc: bool = True,
                   log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the benchmark; returns ``{"results": [...], "bonmin": {...}, "machine": {...}}``.
+    """Run the benchmark; returns ``{"results": [...], "mpc": [...], "bonmin": {...}, "machine": {...}}``.
 
     ``quick`` uses 150 samples and the horizons (3,3), (5,3), and at most 10
-    Bonmin solves.
+    Bonmin solves. ``mpc`` adds the conventional MPC's QP solve times at the
+    horizons 10/20/40 (quick: 10/20) (SPEC 19, :mod:`pneumpc.experiments.bench_mpc`).
     """
     say = log or (lambda s: None)
     horizons = horizons or (QUICK_HORIZONS if quick else HORIZONS)
@@ -223,6 +224,11 @@ def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "V
                 say(f"  {r['solver']:>10}: median {r['median_ms']:.4f} ms, p99 {r['p99_ms']:.4f} ms, "
                     f"max {r['max_ms']:.4f} ms, nodes {r['mean_nodes']:.0f}, exact {r['exact']}")
     out: dict[str, Any] = {"results": results}
+    if mpc:  # the conventional MPC baseline's QP (SPEC 19, issue 20)
+        from pneumpc.experiments.bench_mpc import MPC_HORIZONS, MPC_QUICK_HORIZONS, mpc_benchmark
+
+        out["mpc"] = mpc_benchmark(circuits=circuits, horizons=MPC_QUICK_HORIZONS if quick else MPC_HORIZONS,
+                                   n_steps=n_steps, log=say)
     if bonmin:
         from pneumpc.control.minlp import bonmin_benchmark
 

@@ -1,4 +1,4 @@
-"""Controller comparison: DVMPC against the SMC and PID-PWM baselines (SPEC 14).
+"""Controller comparison: DVMPC against the SMC, PID-PWM (SPEC 14) and conventional MPC (SPEC 19) baselines.
 
 * :data:`COMPARED` -- per circuit, the controllers compared: DVMPC with the
   published settings (PTest5 / VTest6) and with the long horizon
@@ -34,9 +34,11 @@ __all__ = ["COMPARED", "PAYLOAD_MASSES_KG", "payload_name", "payload_configs", "
 #: per circuit: (label, registry name), DVMPC first
 COMPARED: dict[str, tuple[tuple[str, str], ...]] = {
     "DPC": (("DVMPC published (PTest5)", "PTest5"), ("DVMPC long horizon (PTest5-Nm5)", "PTest5-Nm5"),
-            ("SMC", "DPC-SMC"), ("PID-PWM", "DPC-PID")),
+            ("SMC", "DPC-SMC"), ("PID-PWM", "DPC-PID"),
+            ("conventional MPC", "DPC-MPC")),   # SPEC 19, issue 20
     "VC": (("DVMPC published (VTest6)", "VTest6"), ("DVMPC long horizon (VTest6-Nm5)", "VTest6-Nm5"),
-           ("SMC", "VC-SMC"), ("PID-PWM", "VC-PID")),
+           ("SMC", "VC-SMC"), ("PID-PWM", "VC-PID"),
+           ("conventional MPC", "VC-MPC")),     # SPEC 19, issue 20
 }
 #: plant moving masses of the payload study [kg] (SPEC 14: 0.5-2x nominal)
 PAYLOAD_MASSES_KG: tuple[float, ...] = (0.5, 0.75, 1.0, 1.5, 2.0)
@@ -236,10 +238,11 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
     doc.h(2, "Controller comparison (SPEC 14)")
     first = next(iter(runs.values()))["metrics"]
     variant = first.get("config", {}).get("variant", "?")
-    doc.p("DVMPC with the published settings and with the long horizon against the two baselines of "
-          "docs/baselines.md (sliding-mode control with discrete modes, PID with PWM valve switching), "
+    doc.p("DVMPC with the published settings and with the long horizon against the baselines of "
+          "docs/baselines.md (sliding-mode control with discrete modes, PID with PWM valve switching, "
+          "and the conventional continuous-input MPC of SPEC 19), "
           "on the same plant, trajectory (standard 7.5 s test) and metrics. The baselines' gains were "
-          "chosen by the studies `studies/tune-*.toml` with one rule for all four: every move made and "
+          "chosen by the studies `studies/tune-*.toml` with one rule for all of them: every move made and "
           f"settled, MSSE <= {MSSE_MAX_MM:g} mm, then the least RMSE, energy breaking ties within "
           f"{RMSE_TIE_MM:g} mm. The DVMPC rows are whatever the default configuration (variant "
           f"`{variant}`) does at the time of this report.")
@@ -279,8 +282,8 @@ def add_comparison_section(doc: Any, out_dir: Path, tables: list, figs_dir: Path
                                           "mos_mm", "energy_J", "stalled", "unsettled_dwells"])
     doc.h(3, "Payload robustness: plant mass 0.5-2 kg, every controller keeping its 1 kg model")
     doc.p("The plant's moving mass is changed with the plant-only mismatch `plant.mass_scale`; every "
-          "controller's model (DVMPC's prediction, and nothing else: the baselines have no model of the "
-          "mass) stays nominal. Cells: RMSE [mm] / MSSE [mm]; `stalled` where a move was not made.")
+          "controller's model (the prediction models of DVMPC and of the conventional MPC; SMC and PID "
+          "have no model of the mass) stays nominal. Cells: RMSE [mm] / MSSE [mm]; `stalled` where a move was not made.")
     for circuit in ("DPC", "VC"):
         sub = lf[lf["circuit"] == circuit]
         if sub.empty:

@@ -1,0 +1,85 @@
+"""QP solve times of the conventional MPC baseline (SPEC 19; part of ``pneumpc bench``).
+
+For each circuit and horizon N, one closed-loop run of the standard 7.5 s
+test on the simulated plant with the registry's ``DPC-MPC`` / ``VC-MPC``
+settings (``controller.horizon = N``) records, for every sample, the wall
+time of the OSQP solve (``last_solve.qp_ms``: the warm-started solve the
+controller really made, data update excluded), the ADMM iterations, and
+the whole control law (``solve_ms``: linearisation, discretisation, data
+update and solve). Timings are wall clock on a possibly shared machine
+(the benchmark records the load average beside them).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["MPC_HORIZONS", "MPC_QUICK_HORIZONS", "mpc_benchmark"]
+
+#: prediction horizons of the benchmark [samples] (issue 20)
+MPC_HORIZONS: tuple[int, ...] = (10, 20, 40)
+MPC_QUICK_HORIZONS: tuple[int, ...] = (10, 20)
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    if x.size == 0:
+        return {"median_ms": float("nan"), "p99_ms": float("nan"), "max_ms": float("nan")}
+    return {"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)),
+            "max_ms": float(np.max(x))}
+
+
+def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
+                  horizons: tuple[int, ...] = MPC_HORIZONS, n_steps: int = 750,
+                  log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """One row per (circuit, horizon): QP and law solve-time statistics [ms] and iterations.
+
+    Returns rows with ``circuit, horizon, solver ("osqp"), median_ms, p99_ms,
+    max_ms`` (the QP), ``law_median_ms, law_p99_ms, law_max_ms`` (the whole
+    law), ``solves, failures, median_iter, max_iter, rmse_mm`` (the run's own
+    tracking, for context).
+    """
+    from pneumpc.closedloop import simulate_closed_loop
+    from pneumpc.experiments.build import make_parts
+    from pneumpc.experiments.config import apply_overrides
+    from pneumpc.experiments.registry import get_experiment
+
+    say = log or (lambda s: None)
+    rows: list[dict[str, Any]] = []
+    for circuit in circuits:
+        for h in horizons:
+            cfg = apply_overrides(get_experiment(f"{circuit}-MPC"), {"controller.horizon": int(h)})
+            plant, ctrl, sup, setpoint = make_parts(cfg)
+            qp: list[float] = []
+            law: list[float] = []
+            it: list[int] = []
+            fails = 0
+
+            def note(_row: dict) -> None:
+                nonlocal fails
+                info = ctrl.last_solve
+                if info.qp_status:
+                    qp.append(info.qp_ms)
+                    law.append(info.solve_ms)
+                    it.append(info.qp_iter)
+                if info.fallback.startswith("QP not solved"):
+                    fails += 1
+
+            say(f"{circuit}-MPC horizon {h}: closed loop on the plant ...")
+            res = simulate_closed_loop(plant, ctrl, setpoint, n_steps=n_steps, supervisor=sup,
+                                       on_sample=note)
+            e = (res.data["yd_m"] - res.data["y_m"]) * 1e3
+            q, lw = np.asarray(qp), np.asarray(law)
+            row: dict[str, Any] = {"circuit": circuit, "horizon": int(h), "solver": "osqp",
+                                   **_stats(q)}
+            row.update({f"law_{k}": v for k, v in _stats(lw).items()})
+            row.update({"solves": int(q.size), "failures": int(fails),
+                        "median_iter": float(np.median(it)) if it else float("nan"),
+                        "max_iter": int(max(it)) if it else 0,
+                        "rmse_mm": float(np.sqrt(np.mean(e ** 2)))})
+            rows.append(row)
+            say(f"  osqp: median {row['median_ms']:.3f} ms, p99 {row['p99_ms']:.3f} ms, "
+                f"max {row['max_ms']:.3f} ms, iterations median {row['median_iter']:.0f} "
+                f"max {row['max_iter']}; whole law p99 {row['law_p99_ms']:.3f} ms")
+    return rows
