@@ -52,7 +52,7 @@ study-figures: $(STAMP)
 	$(BIN)/python studies/figures.py --results $(STUDY_OUT) --out docs/figures/studies
 
 # SPEC 14: the baseline tuning studies (docs/baselines.md); each prints the chosen row
-TUNE_BASELINES := tune-dpc-smc tune-vc-smc tune-dpc-pid tune-vc-pid
+TUNE_BASELINES := tune-dpc-smc tune-vc-smc tune-dpc-pid tune-vc-pid tune-dpc-mpc tune-vc-mpc
 .PHONY: tune-baselines $(TUNE_BASELINES)
 tune-baselines: $(TUNE_BASELINES)
 $(TUNE_BASELINES): $(STAMP)

@@ -54,4 +54,5 @@ def test_mpc_benchmark_rows():
     assert r["circuit"] == "DPC" and r["horizon"] == 10 and r["solver"] == "osqp"
     assert r["solves"] == 40 and r["failures"] == 0 and r["max_iter"] >= r["median_iter"] > 0
     assert 0 < r["median_ms"] <= r["p99_ms"] <= r["max_ms"] and r["law_median_ms"] >= r["median_ms"]
+    assert 0 < r["best_of_repeats_median_ms"] <= r["best_of_repeats_max_ms"]
     json.dumps(rows)

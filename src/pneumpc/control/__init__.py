@@ -9,7 +9,8 @@
 * :class:`TankSupervisor` -- VC pre-charge and the 150/200 kPa hysteresis.
 * Baselines (SPEC 14, docs/baselines.md), same protocol, either circuit:
   :class:`SlidingModeController` (:class:`SMCConfig`) and
-  :class:`PIDPWMController` (:class:`PIDConfig`).
+  :class:`PIDPWMController` (:class:`PIDConfig`); the conventional MPC of
+  SPEC 19, :class:`MPCController` (:class:`MPCConfig`, needs ``osqp``).
 
 See docs/controllers.md.
 """
@@ -20,6 +21,7 @@ from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver, SolverResul
 from pneumpc.control.supervisor import PrechargeResult, TankSupervisor
 from pneumpc.control.pid import PIDConfig, PIDPWMController
 from pneumpc.control.smc import SMCConfig, SlidingModeController
+from pneumpc.control.mpc import MPCConfig, MPCController
 
 __all__ = [
     "DVMPCConfig", "preset", "PTESTS", "VTESTS",
@@ -27,4 +29,5 @@ __all__ = [
     "SOLVERS", "HorizonProblem", "Solver", "SolverResult",
     "TankSupervisor", "PrechargeResult",
     "SMCConfig", "SlidingModeController", "PIDConfig", "PIDPWMController",
+    "MPCConfig", "MPCController",
 ]

@@ -128,7 +128,7 @@ class MPCConfig:
     horizon: int = 20
     w_y: float = 1e6
     w_v: float = 0.0
-    w_u: float = 1e-2
+    w_u: float = 100.0
     w_du: float = 1e-1
     w_e: float = 0.0
     pwm_period_s: float = 0.03
@@ -501,6 +501,16 @@ class QPProblem:
         self._solved = osqp.SolverStatus.OSQP_SOLVED
         self._inaccurate = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
         self.last_x: np.ndarray | None = None
+        self.Ax = self.A.data.copy()             # the constraint values last loaded
+        self.warm_x: np.ndarray | None = None    # the primal warm start last given
+
+    def load(self, Ax: np.ndarray, q: np.ndarray, l: np.ndarray, u: np.ndarray,
+             warm_x: np.ndarray | None) -> None:
+        """Load recorded data (``Ax``, ``q``, ``l``, ``u``, warm start) as they were at a sample,
+        to time the same solve again (the benchmark's replay)."""
+        self.solver.update(Ax=Ax, q=q, l=l, u=u)
+        if warm_x is not None:
+            self.solver.warm_start(x=warm_x)
 
     def _values(self, As: np.ndarray, Bs: np.ndarray) -> np.ndarray:
         N = self.N
@@ -528,7 +538,8 @@ class QPProblem:
         As = model.Ad * (1.0 / S)[:, None] * S[None, :]
         Bs = model.Bd / S[:, None]
         gs = model.g / S
-        self.solver.update(Ax=self._values(As, Bs)[self._order])
+        self.Ax = self._values(As, Bs)[self._order]
+        self.solver.update(Ax=self.Ax)
         self.l[:4] = self.u[:4] = As @ s0 + gs
         self.l[4:4 * N] = self.u[4:4 * N] = np.tile(gs, N - 1)
         x0 = model.x0
@@ -562,7 +573,8 @@ class QPProblem:
         d = z[self.nx:].reshape(self.N, 4)
         s_new = np.vstack([s[1:], s[-1:]]) + shift_s[None, :]
         d_new = np.vstack([d[1:], d[-1:]])
-        self.solver.warm_start(x=np.concatenate([s_new.ravel(), d_new.ravel()]))
+        self.warm_x = np.concatenate([s_new.ravel(), d_new.ravel()])
+        self.solver.warm_start(x=self.warm_x)
 
 
 # --------------------------------------------------------------------------

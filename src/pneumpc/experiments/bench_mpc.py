@@ -7,11 +7,16 @@ time of the OSQP solve (``last_solve.qp_ms``: the warm-started solve the
 controller really made, data update excluded), the ADMM iterations, and
 the whole control law (``solve_ms``: linearisation, discretisation, data
 update and solve). Timings are wall clock on a possibly shared machine
-(the benchmark records the load average beside them).
+(the benchmark records the load average beside them); to separate the
+solver from pre-emption by other jobs, the recorded QPs (data and warm
+start of every sample) are then replayed in order ``repeats`` times on a
+fresh OSQP workspace and the best time per QP is reported as
+``best_of_repeats_*`` (as the DVMPC rows do).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -31,14 +36,15 @@ def _stats(x: np.ndarray) -> dict[str, float]:
 
 
 def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
-                  horizons: tuple[int, ...] = MPC_HORIZONS, n_steps: int = 750,
+                  horizons: tuple[int, ...] = MPC_HORIZONS, n_steps: int = 750, repeats: int = 3,
                   log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """One row per (circuit, horizon): QP and law solve-time statistics [ms] and iterations.
 
     Returns rows with ``circuit, horizon, solver ("osqp"), median_ms, p99_ms,
     max_ms`` (the QP), ``law_median_ms, law_p99_ms, law_max_ms`` (the whole
-    law), ``solves, failures, median_iter, max_iter, rmse_mm`` (the run's own
-    tracking, for context).
+    law), ``best_of_repeats_{median,p99,max}_ms`` (the replay), ``solves,
+    failures, median_iter, max_iter, rmse_mm`` (the run's own tracking, for
+    context).
     """
     from pneumpc.closedloop import simulate_closed_loop
     from pneumpc.experiments.build import make_parts
@@ -54,6 +60,7 @@ def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
             qp: list[float] = []
             law: list[float] = []
             it: list[int] = []
+            recorded: list[tuple] = []
             fails = 0
 
             def note(_row: dict) -> None:
@@ -63,6 +70,9 @@ def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
                     qp.append(info.qp_ms)
                     law.append(info.solve_ms)
                     it.append(info.qp_iter)
+                    w = ctrl.qp
+                    recorded.append((w.Ax.copy(), w.q.copy(), w.l.copy(), w.u.copy(),
+                                     None if w.warm_x is None else w.warm_x.copy()))
                 if info.fallback.startswith("QP not solved"):
                     fails += 1
 
@@ -71,9 +81,11 @@ def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
                                        on_sample=note)
             e = (res.data["yd_m"] - res.data["y_m"]) * 1e3
             q, lw = np.asarray(qp), np.asarray(law)
+            best = _replay(recorded, ctrl.config, repeats)
             row: dict[str, Any] = {"circuit": circuit, "horizon": int(h), "solver": "osqp",
                                    **_stats(q)}
             row.update({f"law_{k}": v for k, v in _stats(lw).items()})
+            row.update({f"best_of_repeats_{k}": v for k, v in _stats(best).items()})
             row.update({"solves": int(q.size), "failures": int(fails),
                         "median_iter": float(np.median(it)) if it else float("nan"),
                         "max_iter": int(max(it)) if it else 0,
@@ -81,5 +93,23 @@ def mpc_benchmark(*, circuits: tuple[str, ...] = ("DPC", "VC"),
             rows.append(row)
             say(f"  osqp: median {row['median_ms']:.3f} ms, p99 {row['p99_ms']:.3f} ms, "
                 f"max {row['max_ms']:.3f} ms, iterations median {row['median_iter']:.0f} "
-                f"max {row['max_iter']}; whole law p99 {row['law_p99_ms']:.3f} ms")
+                f"max {row['max_iter']}; whole law p99 {row['law_p99_ms']:.3f} ms; "
+                f"best of {repeats} p99 {row['best_of_repeats_p99_ms']:.3f} ms")
     return rows
+
+
+def _replay(recorded: list[tuple], config: Any, repeats: int) -> np.ndarray:
+    """Best solve time [ms] per recorded QP over ``repeats`` in-order replays."""
+    from pneumpc.control.mpc import QPProblem
+
+    if not recorded or repeats < 1:
+        return np.zeros(0)
+    times = np.empty((len(recorded), repeats))
+    for r in range(repeats):
+        qp = QPProblem(config.horizon, config)
+        for i, (Ax, q, l, u, ws) in enumerate(recorded):
+            qp.load(Ax, q, l, u, ws)
+            t0 = time.perf_counter()
+            qp.solver.solve(raise_error=False)
+            times[i, r] = (time.perf_counter() - t0) * 1e3
+    return times.min(axis=1)

@@ -21,8 +21,10 @@ Keys (see :func:`allowed_keys`):
   (a tagged choice, :data:`CONTROLLER_KINDS`): ``controller.kind`` is
   ``"dvmpc"`` (:class:`pneumpc.control.config.DVMPCConfig`: ``Nm``,
   ``Ndelta``, the weights, ``solver``; ``Np`` follows ``Nm * Ndelta``),
-  ``"smc"`` (:class:`pneumpc.control.smc.SMCConfig`) or ``"pid"``
-  (:class:`pneumpc.control.pid.PIDConfig`), SPEC 14. Setting
+  ``"smc"`` (:class:`pneumpc.control.smc.SMCConfig`), ``"pid"``
+  (:class:`pneumpc.control.pid.PIDConfig`), SPEC 14, or ``"mpc"``
+  (:class:`pneumpc.control.mpc.MPCConfig`: ``horizon``, the weights, the
+  modulator, SPEC 19). Setting
   ``controller.kind`` to another kind starts from that kind's defaults; it
   is applied before the other ``controller.*`` keys;
 * ``plant.*``: :class:`pneumpc.plant.options.PlantOptions` fields;
