@@ -131,9 +131,12 @@ BASELINE_GAINS: dict[str, dict[str, object]] = {
     "DPC-PID": dict(Kp=300.0, Kd=10.0, Ki=20.0, pwm_period_s=0.02, exhaust_above_Pa=130e3),
     # studies/tune-vc-pid.toml: 1512 runs, 93 feasible
     "VC-PID": dict(Kp=100.0, Kd=0.0, Ki=20.0, pwm_period_s=0.03, exhaust_above_Pa=130e3),
-    # conventional MPC (SPEC 19, issue 20): studies/tune-dpc-mpc.toml, studies/tune-vc-mpc.toml
-    "DPC-MPC": dict(horizon=20),
-    "VC-MPC": dict(horizon=20),
+    # conventional MPC (SPEC 19, issue 20), horizon 20 (docs/baselines.md section 6):
+    # studies/tune-dpc-mpc.toml, 64 runs (+12 of a first grid with w_u = 10), 32 feasible;
+    # studies/tune-vc-mpc.toml, a 48-run first grid + 6 runs at its edges, 21 feasible;
+    # w_e (chosen at the grid's edge, 3) widened by studies/mpc-energy.toml
+    "DPC-MPC": dict(w_u=30.0, pwm_period_s=0.05, w_du=0.1, w_e=30.0),
+    "VC-MPC": dict(w_u=300.0, pwm_period_s=0.03, w_du=0.1, w_e=100.0),
 }
 #: baseline name -> (circuit, kind)
 BASELINES: dict[str, tuple[str, str]] = {
