@@ -494,8 +494,12 @@ class QPProblem:
         self.u[m_eq:] = 1.0
         self.q = np.zeros(n)
         self.solver = osqp.OSQP()
+        # adaptive_rho_interval: rho is re-estimated every 25 iterations, not after a fraction of
+        # the setup *time* (OSQP's default), so the iterates, hence the modes, do not depend on
+        # the machine's load (D-B11)
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=config.qp_eps,
-                    eps_rel=config.qp_eps, max_iter=config.qp_max_iter, check_termination=10)
+                    eps_rel=config.qp_eps, max_iter=config.qp_max_iter, check_termination=10,
+                    adaptive_rho_interval=25)
         opts.update(settings)
         self.solver.setup(self.P, self.q, self.A, self.l, self.u, **opts)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
