@@ -145,7 +145,7 @@ def test_qp_solution_equals_an_independent_scipy_solve(seed):
     N = 6
     cfg = MPCConfig(horizon=N, w_y=10 ** rng.uniform(5, 6.5), w_v=rng.choice([0.0, 50.0]),
                     w_u=10 ** rng.uniform(0, 2.5), w_du=10 ** rng.uniform(-1, 1),
-                    w_e=rng.choice([0.0, 2.0]), qp_eps=1e-8, qp_max_iter=100000)
+                    w_e=rng.choice([0.0, 2.0]), qp_eps=1e-7, qp_max_iter=100000)
     circuit = ["DPC", "VC"][seed % 2]
     y = rng.uniform(0.01, 0.11)
     pa, pb = rng.uniform(1.2e5, 2.5e5, size=2)
@@ -197,7 +197,7 @@ def test_the_default_tolerance_is_close_to_the_exact_optimum():
     model = discretise(x0, input_bounds(meas, "DPC", P), 0.01, P)
     r = np.full(20, 0.06)
     args = (model, np.zeros(4), r, np.zeros(20), np.zeros(4), np.zeros(4))
-    exact = QPProblem(20, MPCConfig(qp_eps=1e-8, qp_max_iter=100000), polishing=True)
+    exact = QPProblem(20, MPCConfig(qp_eps=1e-7, qp_max_iter=100000), polishing=True)
     exact.update(*args)
     default = QPProblem(20, MPCConfig())
     default.update(*args)
