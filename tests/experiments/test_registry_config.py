@@ -56,8 +56,8 @@ def test_long_tests_and_variants():
         b = get_experiment(base).controller
         assert (c.Nm, c.Ndelta, c.Np) == (nm, 3, 3 * nm)
         assert (c.w_bi, c.w_i, c.w_v, c.w_p, c.w_cv) == (b.w_bi, b.w_i, b.w_v, b.w_p, b.w_cv)
-    # 20 DVMPC experiments and the 4 SPEC 14 baselines (tests/experiments/test_comparison.py)
-    assert len(EXPERIMENTS) == 24 and set(QUICK_SET) <= set(FULL_SET)
+    # 20 DVMPC experiments, the 4 SPEC 14 baselines and the 2 SPEC 19 ones (test_comparison.py)
+    assert len(EXPERIMENTS) == 26 and set(QUICK_SET) <= set(FULL_SET)
 
 
 def test_names_case_insensitive_and_unknown_lists_valid():
