@@ -21,8 +21,10 @@ Keys (see :func:`allowed_keys`):
   (a tagged choice, :data:`CONTROLLER_KINDS`): ``controller.kind`` is
   ``"dvmpc"`` (:class:`pneumpc.control.config.DVMPCConfig`: ``Nm``,
   ``Ndelta``, the weights, ``solver``; ``Np`` follows ``Nm * Ndelta``),
-  ``"smc"`` (:class:`pneumpc.control.smc.SMCConfig`) or ``"pid"``
-  (:class:`pneumpc.control.pid.PIDConfig`), SPEC 14. Setting
+  ``"smc"`` (:class:`pneumpc.control.smc.SMCConfig`), ``"pid"``
+  (:class:`pneumpc.control.pid.PIDConfig`), SPEC 14, or ``"mpc"``
+  (:class:`pneumpc.control.mpc.MPCConfig`: ``horizon``, the weights, the
+  modulator, SPEC 19). Setting
   ``controller.kind`` to another kind starts from that kind's defaults; it
   is applied before the other ``controller.*`` keys;
 * ``plant.*``: :class:`pneumpc.plant.options.PlantOptions` fields;
@@ -54,6 +56,7 @@ import tomli_w
 from pneumpc.control.config import DVMPCConfig
 from pneumpc.control.pid import PIDConfig
 from pneumpc.control.smc import SMCConfig
+from pneumpc.control.mpc import MPCConfig  # SPEC 19 (issue 20)
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.trajectory import trajectory_duration
@@ -85,11 +88,12 @@ SECTIONS = ("controller", "plant", "params", "model", "metrics")
 
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
-CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig}
+CONTROLLER_KINDS: dict[str, type] = {"dvmpc": DVMPCConfig, "smc": SMCConfig, "pid": PIDConfig,
+                                     "mpc": MPCConfig}  # "mpc": SPEC 19, issue 20
 
 
 def controller_kind(controller: Any) -> str:
-    """``"dvmpc"``, ``"smc"`` or ``"pid"`` for a controller settings object."""
+    """``"dvmpc"``, ``"smc"``, ``"pid"`` or ``"mpc"`` for a controller settings object."""
     for kind, cls in CONTROLLER_KINDS.items():
         if isinstance(controller, cls):
             return kind
@@ -145,7 +149,7 @@ class ExperimentConfig:
     circuit: str
     description: str
     n_patterns: int
-    controller: DVMPCConfig | SMCConfig | PIDConfig
+    controller: DVMPCConfig | SMCConfig | PIDConfig | MPCConfig
     plant: PlantOptions = field(default_factory=PlantOptions)
     params: SystemParams = DEFAULT_PARAMS
     metrics: MetricRules = field(default_factory=MetricRules)
