@@ -139,7 +139,7 @@ def test_reset_forgets_history():
     c = DVMPC3P(preset("PTest4"))
     c.step(_meas(y=0.03), np.full(c.window_length, 0.06))
     c.reset()
-    assert list(c._cmd) == [0] * len(c._cmd) and math.isnan(c._y_prev)
+    assert list(c._cmd) == [0] * len(c._cmd) and math.isnan(c.estimator.y_prev)
 
 
 # ------------------------------------------------------------------ supervisor

@@ -201,11 +201,11 @@ def test_bad_measurement_falls_back_to_m1_and_hold():
 def test_observe_and_reset():
     c = ctrl()
     c.observe(meas(y=0.01), 1, True)
-    assert c._y_prev == 0.01
+    assert c.estimator.y_prev == 0.01
     with pytest.raises(PneumpcInputError):
         c.observe(meas(), 7)
     c.reset()
-    assert math.isnan(c._y_prev) and c._level == 0
+    assert math.isnan(c.estimator.y_prev) and c._level == 0
 
 
 # ---------------------------------------------------------------- configuration errors

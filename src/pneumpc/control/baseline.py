@@ -38,6 +38,7 @@ from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
+from pneumpc.control.estimator import VelocityEstimator
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.models import pump_mass_flow, valve_mass_flow
 from pneumpc.params import DEFAULT_PARAMS, SystemParams
@@ -165,6 +166,10 @@ class BaselineController:
         self.d = int(params.timing.delay)
         self.lookahead = self.d if config.lookahead is None else int(config.lookahead)
         self._p_atm = float(params.gas.P_atm)
+        g = params.geometry
+        # the velocity estimator shared with DVMPC (control/estimator.py; raw difference at stops)
+        self.estimator = VelocityEstimator(self.Ts, g.y_min, g.y_max, zero_into_stops=False,
+                                           y_margin=Y_MARGIN_M)
         self.reset()
 
     # ----------------------------------------------------------------- API
@@ -175,9 +180,8 @@ class BaselineController:
 
     def reset(self) -> None:
         """Forget the past: at rest, no previous position, the law's memory cleared."""
-        self._y_prev = math.nan
+        self.estimator.reset()
         self._v_prev = math.nan
-        self._y_gap = 1
         self._reset_law()
         self.last_solve = BaselineInfo(solver=self.kind)
 
@@ -217,8 +221,9 @@ class BaselineController:
                                            fallback=reason, solver=self.kind)
             return M1
         y = self._clamp_y(float(meas.y))
-        v = 0.0 if math.isnan(self._y_prev) else (y - self._y_prev) / (self._y_gap * self.Ts)
-        a = 0.0 if math.isnan(self._v_prev) else (v - self._v_prev) / (self._y_gap * self.Ts)
+        est = self.estimator
+        v = est.velocity(y)
+        a = 0.0 if math.isnan(self._v_prev) else (v - self._v_prev) / (est.gap * self.Ts)
         L_ = self.lookahead
         r = float(win[L_])
         # setpoint rate and acceleration by differences, clipped so a step is not read as a
@@ -229,7 +234,8 @@ class BaselineController:
         ts = time.perf_counter()
         mode, signal, level = self._law(meas, y, v, r, rdot, a, rddot)
         solve_ms = (time.perf_counter() - ts) * 1e3
-        self._y_prev, self._y_gap, self._v_prev = y, 1, v
+        est.accept(y)
+        self._v_prev = v
         self.last_solve = BaselineInfo(
             mode=int(mode), solve_ms=solve_ms, step_ms=(time.perf_counter() - t0) * 1e3,
             solver=self.kind, reference_m=r, error_m=r - y, signal=float(signal), level=int(level))
@@ -247,8 +253,9 @@ class BaselineController:
             self._fallback_memory(meas)
         else:
             y = self._clamp_y(float(meas.y))
-            v = 0.0 if math.isnan(self._y_prev) else (y - self._y_prev) / (self._y_gap * self.Ts)
-            self._y_prev, self._y_gap, self._v_prev = y, 1, v
+            v = self.estimator.velocity(y)
+            self.estimator.accept(y)
+            self._v_prev = v
 
     # ------------------------------------------------------------ internals
     def _reset_law(self) -> None:
@@ -272,15 +279,7 @@ class BaselineController:
     def _fallback_memory(self, meas: Any) -> None:
         self._v_prev = math.nan   # no acceleration across a rejected sample
         # as DVMPC (D-C8): a finite, nearly plausible position still serves the next velocity
-        y = getattr(meas, "y", math.nan)
-        try:
-            yf = float(y)
-        except (TypeError, ValueError):
-            yf = math.nan
-        if math.isfinite(yf) and abs(yf - self._clamp_y(yf)) <= Y_MARGIN_M:
-            self._y_prev, self._y_gap = self._clamp_y(yf), 1
-        else:
-            self._y_gap += 1
+        self.estimator.reject(getattr(meas, "y", math.nan))
 
     def _clamp_y(self, y: float) -> float:
         g = self.params.geometry

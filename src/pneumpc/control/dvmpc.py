@@ -21,6 +21,7 @@ import numpy as np
 
 from pneumpc.control import layout as L
 from pneumpc.control.config import DVMPCConfig
+from pneumpc.control.estimator import VelocityEstimator
 from pneumpc.control.pump_model import prediction_params
 from pneumpc.control.predict_nb import acceleration_at
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver
@@ -126,6 +127,10 @@ class DVMPCController:
         tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
         self._lag_a = math.exp(-self.Ts / tau)
         self._coil_P = np.array([params.valves.by_name(n).power_W for n in ("CV1", "CV2", "EV1", "EV2")])
+        g = params.geometry
+        # velocity by backward difference, its own component (SPEC 3; D-C3, D-C8)
+        self.estimator = VelocityEstimator(self.Ts, g.y_min, g.y_max, zero_into_stops=True,
+                                           y_margin=_Y_MARGIN_M)
         self.last_solve = SolveInfo(solver=config.solver)
         self.reset()
 
@@ -140,8 +145,7 @@ class DVMPCController:
         hist = self.d + L.UH_MAX + 2
         self._cmd: deque[int] = deque([0] * hist, maxlen=hist)      # mode indices, oldest first
         self._pump: deque[float] = deque([0.0] * hist, maxlen=hist)  # VC pump commands
-        self._y_prev = math.nan
-        self._y_gap = 1               # samples since the last valid y (= _y_prev)
+        self.estimator.reset()
         self._na = np.zeros(L.NA_MAX)
         self._nb = np.zeros(L.NA_MAX)
         self._acc_prev = 0.0
@@ -244,10 +248,9 @@ class DVMPCController:
 
     def warmup(self) -> None:
         """Compile (or load from cache) and run the solver once; state is unchanged."""
-        saved = (self._cmd.copy(), self._pump.copy(), self._y_prev, self._na.copy(),
+        saved = (self._cmd.copy(), self._pump.copy(), self.estimator.copy(), self._na.copy(),
                  self._nb.copy(), self._acc_prev, self._coil.copy(), self._prev_seq.copy(),
-                 self.last_solve, self._ua.copy(), self._ub.copy(), self._p_prev.copy(),
-                 self._y_gap)
+                 self.last_solve, self._ua.copy(), self._ub.copy(), self._p_prev.copy())
         p = self.params
         meas = Measurement(t=0.0, y=0.5 * (p.geometry.y_min + p.geometry.y_max),
                            pa=1.5e5, pb=1.5e5, pt=1.8e5 if self._circuit_code == L.VC else math.nan,
@@ -255,8 +258,8 @@ class DVMPCController:
         self.step(meas, np.full(self.window_length, meas.y + 0.01), pump_on=True)
         if self.config.time_budget_ms is not None:
             self._calibrate_budget(meas)
-        (self._cmd, self._pump, self._y_prev, self._na, self._nb, self._acc_prev, self._coil,
-         self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev, self._y_gap) = saved
+        (self._cmd, self._pump, self.estimator, self._na, self._nb, self._acc_prev, self._coil,
+         self._prev_seq, self.last_solve, self._ua, self._ub, self._p_prev) = saved
 
     def _calibrate_budget(self, meas: Measurement) -> None:
         """Node budget of ``controller.time_budget_ms`` (SPEC 13).
@@ -333,12 +336,8 @@ class DVMPCController:
         y = self._clamp_y(float(meas.y))
         x[L.X_Y] = y
         # velocity by backward difference (0 at the first sample), over the time since the
-        # last valid position: after a rejected sample that is 2 Ts, not Ts (D-C8)
-        v = 0.0 if math.isnan(self._y_prev) else (y - self._y_prev) / (self._y_gap * self.Ts)
-        g = self.params.geometry
-        if (y <= g.y_min and v < 0.0) or (y >= g.y_max and v > 0.0):
-            v = 0.0                                   # no velocity into a stop (D-C3)
-        x[L.X_V] = v
+        # last valid position (D-C8), none into a stop (D-C3): control/estimator.py
+        x[L.X_V] = self.estimator.velocity(y)
         x[L.X_ACCP] = self._acc_prev
         x[L.X_SP] = self._committed_sp(sp)[0]
         x[L.X_PC:L.X_PC + 4] = self._coil
@@ -373,8 +372,7 @@ class DVMPCController:
                                 dtype=np.float64)
         if x0 is not None:
             self._acc_prev = float(x0[L.X_ACC])
-            self._y_prev = float(x0[L.X_Y])
-            self._y_gap = 1
+            self.estimator.accept(float(x0[L.X_Y]))
             self._na = np.concatenate([[meas.n_a], self._na[:-1]])
             self._nb = np.concatenate([[meas.n_b], self._nb[:-1]])
         else:
@@ -383,12 +381,7 @@ class DVMPCController:
                 v = getattr(meas, name, math.nan)
                 h = getattr(self, arr)
                 setattr(self, arr, np.concatenate([[float(v) if _finite(v) else h[0]], h[:-1]]))
-            y = getattr(meas, "y", math.nan)
-            if _finite(y) and abs(float(y) - self._clamp_y(float(y))) <= _Y_MARGIN_M:
-                self._y_prev = self._clamp_y(float(y))
-                self._y_gap = 1
-            else:
-                self._y_gap += 1
+            self.estimator.reject(getattr(meas, "y", math.nan))
         if seq is not None:
             self._prev_seq = np.asarray(seq, dtype=np.int64).copy()
 
