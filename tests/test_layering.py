@@ -1,9 +1,10 @@
 """Architecture layering over the source files (issue 13, issue 17, STYLE/PREAMBLE):
 
     base (errors, params, modes, signals, data, _version, _numba_cache) 0 < models 1 < plant 2
-    < control 3 < closedloop/loop 4 < experiments 5 (what an experiment is: config, variants,
-    registry, trajectory, metrics, fidelity, build, fingerprint) < runs 6 (the run-folder writer)
-    < report 7 (the reproduction report) < studies/bench/rig/gym/ident 8 < cli 9
+    < control 3 < diagnosis 4 (fault detection, SPEC 20) < closedloop/loop 5 < experiments 6
+    (what an experiment is: config, variants, registry, trajectory, metrics, fidelity, build,
+    fingerprint) < runs 7 (the run-folder writer) < report 8 (the reproduction report)
+    < studies/bench/rig/gym/ident 9 < cli 10
 
 A module never imports one of a higher layer, at module level or inside a
 function. Read with :mod:`ast` (nothing is imported), so a lazy import
@@ -28,17 +29,18 @@ LAYERS: dict[str, int] = {
     "models": 1,
     "plant": 2,
     "control": 3,
-    "closedloop": 4, "loop": 4,
-    "experiments": 5,
-    "runs": 6,
-    "report": 7,
-    "studies": 8, "bench": 8, "rig": 8, "gym": 8, "ident": 8,
-    "cli": 9,
+    "diagnosis": 4,           # fault detection (SPEC 20): uses the controller's model, used by the loop
+    "closedloop": 5, "loop": 5,
+    "experiments": 6,
+    "runs": 7,
+    "report": 8,
+    "studies": 9, "bench": 9, "rig": 9, "gym": 9, "ident": 9,
+    "cli": 10,
 }
 #: the rule of issue 13 stated outright: these never import those
 LOWER = ("models", "plant", "control")
-HIGHER = ("closedloop", "loop", "experiments", "runs", "report", "studies", "bench", "rig", "gym", "ident",
-          "cli")
+HIGHER = ("diagnosis", "closedloop", "loop", "experiments", "runs", "report", "studies", "bench", "rig",
+          "gym", "ident", "cli")
 
 
 def _module_name(path: Path) -> list[str]:

@@ -1,4 +1,4 @@
-"""``pneumpc rig {serve,run,faults,registers}`` (SPEC 13).
+"""``pneumpc rig {serve,run,faults,registers,calibrate-detector}`` (SPEC 13, 20).
 
 Bad values (URL, port in use, unreachable rig, fault spec, fault target)
 raise :class:`~pneumpc.errors.PneumpcInputError`: exit status 2 with a
@@ -155,3 +155,41 @@ def registers() -> None:
     click.echo(f"{'addr':>4}  {'words':>5}  {'type':<4}  {'scale':>8}  name: meaning")
     for name, (addr, words, typ, scale, doc) in REGISTERS.items():
         click.echo(f"{addr:>4}  {words:>5}  {typ:<4}  {scale:>8g}  {name}: {doc}")
+
+
+@rig.command("calibrate-detector")
+@click.option("--circuit", type=click.Choice(["DPC", "VC", "both"], case_sensitive=False),
+              default="both", show_default=True)
+@click.option("--seeds", default="0,1,2", show_default=True,
+              help="Measurement-noise seeds of the published tests (comma-separated).")
+@click.option("--no-long", is_flag=True, help="Leave out the long tests (quicker; fewer samples).")
+@click.option("--no-payload", is_flag=True, help="Leave out the payload runs (0.5-2 kg).")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Thresholds file to write (default: the packaged pneumpc/diagnosis/thresholds.json).")
+def calibrate_detector_cmd(circuit: str, seeds: str, no_long: bool, no_payload: bool,
+                           out: Path | None) -> None:
+    """Set the fault detector's thresholds from fault-free simulated runs (SPEC 20).
+
+    Re-run it after the twin's default reading changes; it prints the
+    false-alarm bound the thresholds were designed for.
+    """
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.studies.diagnosis import PACKAGED_THRESHOLDS, calibrate_detector, write_thresholds
+
+    try:
+        sd = tuple(int(s) for s in seeds.split(",") if s.strip())
+    except ValueError:
+        raise PneumpcInputError(f"--seeds {seeds!r} must be integers separated by commas, "
+                                f"e.g. 0,1,2") from None
+    if not sd:
+        raise PneumpcInputError("--seeds needs at least one seed, e.g. 0,1,2")
+    path = out if out is not None else PACKAGED_THRESHOLDS
+    for c in (("DPC", "VC") if circuit.lower() == "both" else (circuit.upper(),)):
+        th, cfgs, _ = calibrate_detector(c, seeds=sd, long=not no_long, payload=not no_payload,
+                                         echo=lambda s: click.echo(s, err=True))
+        write_thresholds(th, path)
+        click.echo(f"{c}: {th.runs} fault-free runs, {th.samples} samples "
+                   f"({th.samples * 0.01 / 3600:.3f} h); runs with an alarm after calibration: "
+                   f"{', '.join(th.extra.get('runs_with_alarms', [])) or 'none'}; designed false-alarm "
+                   f"rate <= {th.false_alarm_bound_per_hour:.3g} per hour (rule of three, 95 %)")
+    click.echo(f"wrote {path}")

@@ -1,0 +1,396 @@
+"""Fault detection, isolation and reaction (SPEC 20).
+
+:class:`FaultDetector` runs beside the controller, one sample at a time:
+
+1. **residuals** of the controller's own model for the command applied
+   (:class:`~pneumpc.diagnosis.residuals.ResidualGenerator`), normalised by
+   the fault-free scale of each channel, ``z = r / scale``;
+2. **decision**: per channel a two-sided CUSUM ``g+ = max(0, g+ + z - nu)``,
+   ``g- = max(0, g- - z - nu)`` against ``h``; a single sample with
+   ``|z| > spike``; a reading that stays bit-identical longer than ``flat``
+   samples (pressures and motor speeds carry noise); a non-finite reading.
+   Every number comes from fault-free runs (:mod:`pneumpc.diagnosis.thresholds`);
+3. **isolation** from the pattern (docs/diagnosis.md, the table in
+   :func:`isolate`): which channel, which sign, and what the command in force
+   asked of that chamber (charge, exhaust, hold), the motor residual beside a
+   chamber's, the size of a chamber's loss against its exhaust valve's flow;
+4. **reaction** per kind (:data:`DEFAULT_REACTIONS`, configurable):
+   ``alarm`` (record it), ``degrade`` (a failed pressure or speed sensor is
+   replaced by the model's estimate for the rest of the run) or ``safe``
+   (every output off for the rest of the run).
+
+Each fault is reported once (kind, target). The detector never reads a
+clock and holds no I/O; its cost per sample is measured by
+``benchmarks/bench_diagnosis.py``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from pneumpc.diagnosis.residuals import CHANNELS, ResidualGenerator
+from pneumpc.diagnosis.thresholds import Thresholds, load_thresholds
+from pneumpc.errors import PneumpcConfigError
+from pneumpc.signals import Measurement
+
+__all__ = ["Alarm", "FaultDetector", "DEFAULT_REACTIONS", "ACTIONS", "isolate",
+           "replay_residuals", "replay_alarms", "parse_reactions"]
+
+#: what a reaction may be
+ACTIONS = ("alarm", "degrade", "safe")
+SENSOR_KINDS = ("stuck", "dropout", "spike", "drift", "noise")
+#: reaction per fault kind; ``KIND:TARGET`` keys override (SPEC 20, docs/diagnosis.md)
+DEFAULT_REACTIONS: dict[str, str] = {
+    "stuck": "degrade", "dropout": "degrade", "drift": "degrade", "noise": "alarm",
+    "spike": "alarm",
+    # without a position reading there is no position control: outputs off
+    "stuck:y": "safe", "dropout:y": "safe", "drift:y": "safe",
+    "stuck-open": "alarm", "stuck-closed": "alarm", "pump-fail": "alarm", "leak": "alarm",
+    "unexplained": "alarm",
+}
+_PRESSURES = ("pa", "pb", "pt")
+_CHAMBER = {"pa": ("CV1", "EV1", "A"), "pb": ("CV2", "EV2", "B")}
+#: a chamber loss below this fraction of its exhaust valve's flow is a seal leak, not the valve
+LEAK_FRACTION = 0.35
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One detected fault (a ``metrics.json`` ``alarms`` entry).
+
+    Attributes
+    ----------
+    t_s : float
+        Time of the decision, on the tracking clock [s].
+    kind, target : str
+        The diagnosis, in the ``--fault`` vocabulary (e.g. ``stuck-open``, ``EV1``).
+    residual : str
+        The residual channel whose test fired (``pa``, ``pb``, ``pt``, ``n_a``,
+        ``n_b``, ``y``).
+    statistic : float
+        The test statistic at the decision (CUSUM value, ``|z|`` or samples) [-].
+    test : str
+        ``cusum``, ``spike``, ``flat`` or ``missing``.
+    action : str
+        The reaction taken (:data:`ACTIONS`).
+    """
+
+    t_s: float
+    kind: str
+    target: str
+    residual: str
+    statistic: float
+    test: str
+    action: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """The metrics.json form."""
+        return {"t_s": self.t_s, "kind": self.kind, "target": self.target,
+                "residual": self.residual, "statistic": self.statistic, "test": self.test,
+                "action": self.action}
+
+
+def parse_reactions(specs: "list[str] | tuple[str, ...]") -> dict[str, str]:
+    """``KIND[:TARGET]=ACTION`` strings to a reactions mapping (over the defaults).
+
+    Raises
+    ------
+    PneumpcConfigError
+        Malformed item or an action not in :data:`ACTIONS`.
+    """
+    out = dict(DEFAULT_REACTIONS)
+    for s in specs:
+        key, sep, act = str(s).partition("=")
+        if not sep or not key.strip() or act.strip() not in ACTIONS:
+            raise PneumpcConfigError(
+                f"reaction {s!r}: the form is KIND[:TARGET]=ACTION with ACTION one of "
+                f"{', '.join(ACTIONS)} (e.g. stuck-open:EV1=safe)")
+        out[key.strip()] = act.strip()
+    return out
+
+
+def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: bool = False,
+            fraction: float = math.nan) -> tuple[str, str]:
+    """``(kind, target)`` from a residual pattern (the diagnosis table, docs/diagnosis.md).
+
+    Parameters
+    ----------
+    channel : str
+        The residual that fired.
+    sign : int
+        +1: the reading is above the model's, -1 below.
+    context : str
+        What the command in force did to that chamber: ``charge``, ``exhaust``
+        or ``hold`` (tank: ``pump`` or ``hold``).
+    motor_low : bool
+        The chamber's pump motor residual is negative (the motor is slower
+        than its model).
+    fraction : float
+        The chamber's residual over its exhaust valve's model flow rate [-].
+    """
+    if channel in ("n_a", "n_b"):
+        pump = "A" if channel == "n_a" else "B"
+        return ("pump-fail", pump) if sign < 0 else ("unexplained", channel)
+    if channel == "y":
+        return ("unexplained", "y")
+    if channel == "pt":
+        if sign < 0 and context == "pump":
+            return ("pump-fail", "A")
+        return ("unexplained", "pt")
+    cv, ev, pump = _CHAMBER[channel]
+    if context == "charge":
+        if sign < 0:
+            if circuit == "DPC" and motor_low:
+                return ("pump-fail", pump)
+            return ("stuck-closed", cv)
+        return ("unexplained", channel)
+    if context == "exhaust":
+        return ("stuck-closed", ev) if sign > 0 else ("unexplained", channel)
+    # hold: neither valve of the chamber commanded open
+    if sign < 0:
+        if channel == "pb" and abs(fraction) < LEAK_FRACTION:
+            return ("leak", "rod")
+        return ("stuck-open", ev)
+    return ("stuck-open", cv)
+
+
+class FaultDetector:
+    """Residuals, decision tests, isolation and reactions (see the module docstring).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    params : SystemParams
+        The controller's model of the rig.
+    thresholds : Thresholds, optional
+        Default: the packaged ones of ``circuit`` (:func:`load_thresholds`).
+    d : int, optional
+        Actuation delay the controller assumes [samples].
+    reactions : mapping, optional
+        Kind (or ``KIND:TARGET``) to action; missing kinds: :data:`DEFAULT_REACTIONS`.
+    Ts : float, optional
+        Sample period [s] (``params.timing.Ts``), for the alarm times.
+    """
+
+    def __init__(self, circuit: str, params: Any, thresholds: Thresholds | None = None, *,
+                 d: int | None = None, reactions: Mapping[str, str] | None = None) -> None:
+        if circuit not in ("DPC", "VC"):
+            raise PneumpcConfigError(f"circuit = {circuit!r} must be 'DPC' or 'VC'")
+        self.circuit = circuit
+        self.thresholds = thresholds if thresholds is not None else load_thresholds(circuit)
+        if self.thresholds.circuit != circuit:
+            raise PneumpcConfigError(
+                f"thresholds are for {self.thresholds.circuit}, the detector for {circuit}")
+        self.reactions = dict(DEFAULT_REACTIONS)
+        for k, v in (reactions or {}).items():
+            if v not in ACTIONS:
+                raise PneumpcConfigError(f"reaction {k}={v!r}: the action must be one of {ACTIONS}")
+            self.reactions[k] = v
+        self.gen = ResidualGenerator(circuit, params, d=d)
+        self.Ts = float(params.timing.Ts)
+        th = self.thresholds
+        self._scale = np.array([th.scale[c] for c in CHANNELS], dtype=float)
+        self._h = np.array([th.h[c] for c in CHANNELS], dtype=float)
+        self._spike = np.array([th.spike[c] for c in CHANNELS], dtype=float)
+        self._flat = [th.flat[c] for c in CHANNELS]
+        self._nu = float(th.nu)
+        self.reset()
+
+    def reset(self) -> None:
+        """No history, no alarms."""
+        self.gen.reset()
+        n = len(CHANNELS)
+        self._gp = np.zeros(n)
+        self._gm = np.zeros(n)
+        # per channel and sign: evidence by context since the CUSUM last sat at 0
+        self._ctx: list[list[dict[str, float]]] = [[{}, {}] for _ in range(n)]
+        self._last = np.full(n, math.nan)
+        self._same = np.zeros(n, dtype=np.int64)
+        self._motor_low = [0.0, 0.0]
+        self.alarms: list[Alarm] = []
+        self._seen: set[tuple[str, str]] = set()
+        #: sensors replaced by the model's estimate ("degrade")
+        self.degraded: set[str] = set()
+        #: True once a "safe" reaction was taken: the loop keeps every output off
+        self.safe = False
+        self.z = np.full(n, math.nan)
+        self._k = 0
+        self._n_pred = [math.nan, math.nan]
+
+    # ------------------------------------------------------------------ API
+    def update(self, meas: Measurement, t_s: float | None = None) -> list[Alarm]:
+        """Feed the reading of one sample (before its command); the alarms it raised."""
+        t = self._k * self.Ts if t_s is None else float(t_s)
+        r = self.gen.update(meas)
+        z = r / self._scale
+        self.z = z
+        new: list[Alarm] = []
+        raw = [getattr(meas, c, math.nan) for c in CHANNELS]
+        for i, c in enumerate(CHANNELS):
+            if not self._exists(c):
+                continue
+            v = _f(raw[i])
+            # missing reading
+            if not math.isfinite(v):
+                if c not in self.degraded:
+                    new += self._raise(t, "dropout", c, c, 1.0, "missing")
+                self._same[i] = 0
+                continue
+            # flat line
+            lim = self._flat[i]
+            if lim is not None:
+                self._same[i] = self._same[i] + 1 if v == self._last[i] else 0
+                if self._same[i] + 1 > lim and c not in self.degraded:
+                    new += self._raise(t, "stuck", c, c, float(self._same[i] + 1), "flat")
+            self._last[i] = v
+        for i, c in enumerate(CHANNELS):
+            zi = z[i]
+            if not math.isfinite(zi) or c in self.degraded:
+                continue
+            if c in ("n_a", "n_b"):
+                p = 0 if c == "n_a" else 1
+                self._motor_low[p] = 0.9 * self._motor_low[p] + 0.1 * min(zi, 0.0)
+            if abs(zi) > self._spike[i] and c != "n_a" and c != "n_b":
+                kind = "spike"
+                new += self._raise(t, kind, c, c, float(abs(zi)), "spike")
+                continue
+            ctx = self._context(c)
+            for s, g in ((0, self._gp), (1, self._gm)):
+                inc = (zi if s == 0 else -zi) - self._nu
+                g[i] = max(0.0, g[i] + inc)
+                ev = self._ctx[i][s]
+                if g[i] == 0.0:
+                    ev.clear()
+                elif inc > 0:
+                    ev[ctx] = ev.get(ctx, 0.0) + inc
+                if g[i] > self._h[i]:
+                    context = max(ev, key=ev.get) if ev else ctx
+                    sign = 1 if s == 0 else -1
+                    kind, target = self._isolate(c, sign, context)
+                    new += self._raise(t, kind, target, c, float(g[i]), "cusum")
+                    g[i] = 0.0
+                    ev.clear()
+        self._k += 1
+        return new
+
+    def commanded(self, mode: int, pump_on: bool) -> None:
+        """Record the command applied at this sample (after :meth:`update`)."""
+        self.gen.commanded(mode, pump_on)
+
+    def skip(self) -> None:
+        """A sample the loop commanded safe without judging a reading (every output off)."""
+        self.gen.skip(1, False)
+        self._k += 1
+
+    def substitute(self, meas: Measurement) -> Measurement:
+        """``meas`` with every degraded sensor replaced by the model's estimate (SPEC 20)."""
+        if not self.degraded:
+            return meas
+        vals = {c: getattr(meas, c) for c in ("y", "pa", "pb", "pt", "n_a", "n_b")}
+        for c in self.degraded:
+            if c in _PRESSURES:
+                vals[c] = self.gen.estimate(c)
+            elif c in ("n_a", "n_b"):
+                vals[c] = self.gen.speed_estimate(c)
+        return Measurement(meas.t, vals["y"], vals["pa"], vals["pb"], vals["pt"], vals["n_a"],
+                           vals["n_b"])
+
+    @property
+    def alarm_dicts(self) -> list[dict[str, Any]]:
+        """:attr:`alarms` in the metrics.json form."""
+        return [a.to_dict() for a in self.alarms]
+
+    # ------------------------------------------------------------ internals
+    def _exists(self, c: str) -> bool:
+        return not ((self.circuit == "DPC" and c == "pt") or (self.circuit == "VC" and c == "n_b"))
+
+    def _context(self, c: str) -> str:
+        if c not in _PRESSURES:
+            return "-"
+        m = self.gen.in_force[c]
+        if c == "pt":
+            return "pump" if self.gen.pump_in_force() else "hold"
+        charge, exhaust = (1, 3) if c == "pa" else (2, 4)
+        return "charge" if m == charge else ("exhaust" if m == exhaust else "hold")
+
+    def _isolate(self, c: str, sign: int, context: str) -> tuple[str, str]:
+        p = 0 if c == "pa" else 1
+        low = c in ("pa", "pb") and self._motor_low[p] < -0.5
+        return isolate(c, sign, context, self.circuit, motor_low=low,
+                       fraction=self.gen.exhaust_fraction.get(c, math.nan))
+
+    def _action(self, kind: str, target: str) -> str:
+        a = self.reactions.get(f"{kind}:{target}", self.reactions.get(kind, "alarm"))
+        if a == "degrade" and target not in ("pa", "pb", "pt", "n_a", "n_b"):
+            a = "safe" if kind in SENSOR_KINDS and target == "y" else "alarm"
+        return a
+
+    def _raise(self, t: float, kind: str, target: str, channel: str, stat: float,
+               test: str) -> list[Alarm]:
+        if (kind, target) in self._seen:
+            return []
+        self._seen.add((kind, target))
+        action = self._action(kind, target)
+        if action == "degrade":
+            self.degraded.add(target)
+            if target in _PRESSURES:
+                self.gen.trust(target, False)
+        elif action == "safe":
+            self.safe = True
+        a = Alarm(round(t, 9), kind, target, channel, stat, test, action)
+        self.alarms.append(a)
+        return [a]
+
+
+def _f(v: object) -> float:
+    try:
+        x = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+    return x
+
+
+def _meas_rows(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    g = lambda k: np.asarray(series[k], dtype=float) if k in series else None  # noqa: E731
+    y, pa, pb = g("y_m"), g("pa_Pa"), g("pb_Pa")
+    n = y.size
+    nan = np.full(n, math.nan)
+    pt = g("pt_Pa") if "pt_Pa" in series else nan
+    na = g("n_a_rpm") if "n_a_rpm" in series else nan
+    nb = g("n_b_rpm") if "n_b_rpm" in series else nan
+    mode = np.asarray(series["mode"], dtype=np.int64)
+    pump = np.asarray(series["pump_on"], dtype=np.int64) if "pump_on" in series else np.zeros(n, int)
+    return y, pa, pb, pt, na, nb, mode, pump
+
+
+def replay_residuals(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
+                     d: int | None = None) -> np.ndarray:
+    """The raw residuals (``n x 6``, :data:`CHANNELS`) of a recorded run, sample by sample as
+    on the rig (the recorded reading, then the recorded command)."""
+    gen = ResidualGenerator(circuit, params, d=d)
+    y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
+    out = np.empty((y.size, len(CHANNELS)))
+    for k in range(y.size):
+        m = Measurement(k * gen.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
+        out[k] = gen.update(m)
+        gen.commanded(int(mode[k]), bool(pump[k]))
+    return out
+
+
+def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
+                  thresholds: Thresholds | None = None, d: int | None = None,
+                  t_s: np.ndarray | None = None) -> list[Alarm]:
+    """The alarms a detector would raise on a recorded run (reactions are recorded, not played)."""
+    det = FaultDetector(circuit, params, thresholds, d=d)
+    y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
+    ts = np.asarray(series["t_s"], float) if t_s is None and "t_s" in series else t_s
+    for k in range(y.size):
+        m = Measurement(k * det.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
+        det.update(m, None if ts is None else float(ts[k]))
+        det.commanded(int(mode[k]), bool(pump[k]))
+    return det.alarms

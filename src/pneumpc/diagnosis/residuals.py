@@ -1,0 +1,272 @@
+"""Residuals: each measurement against the controller's model for the command applied (SPEC 20).
+
+:class:`ResidualGenerator` is fed the reading of every sample and the
+command the loop applied at that sample. From sample ``k-1``'s reading it
+predicts, with the prediction model of SPEC 5.2 (the same compiled
+component kernels), what sample ``k`` should show, and returns the
+difference -- one value per channel, in SI:
+
+==========  ======================================================  ==========
+channel     residual                                                unit
+==========  ======================================================  ==========
+``pa``      measured minus model rate of chamber A pressure         [Pa/s]
+``pb``      same, chamber B                                         [Pa/s]
+``pt``      same, tank (VC; NaN on DPC)                             [Pa/s]
+``n_a``     measured minus one-step ARX prediction of motor A       [RPM]
+``n_b``     same, motor B (DPC; NaN on VC)                          [RPM]
+``y``       second difference of y / Ts^2 minus model acceleration  [m/s^2]
+==========  ======================================================  ==========
+
+Details that make them usable on a rig:
+
+* **Sensor lag.** The pressures pass 5 Hz RC filters (SPEC 3); the rate is
+  that of the lag-inverted reading ``(p[k] - a p[k-1]) / (1 - a)``,
+  ``a = exp(-Ts / tau)``, and the model is evaluated at the lag-inverted
+  pressures (as ``controller.sensor_lag_compensation`` does).
+* **Which command is in force.** SPEC 3 puts the effect of a command ``d``
+  samples after it; a real link adds its own latency (a Modbus rig one
+  more sample, issue 19). The model is evaluated for every mode; the
+  residual is the smallest in magnitude over the commands issued ``d`` to
+  ``d + 2`` samples before (``d - 1`` to ``d + 1`` for the motor input), so
+  an unknown latency of up to two samples and the instant of a switch
+  cause no residual, while a fault -- which contradicts every candidate --
+  does.
+* **Velocity** from :class:`pneumpc.control.estimator.VelocityEstimator`
+  (the controllers' own).
+
+The generator also keeps the model's **estimate** of each pressure
+(integrated from the last trusted reading with the model rates), which a
+"degrade" reaction substitutes for a failed pressure sensor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from pneumpc.control import layout as L
+from pneumpc.control.estimator import VelocityEstimator
+from pneumpc.diagnosis._kernel import model_acceleration, model_rates
+from pneumpc.signals import Measurement
+
+__all__ = ["ResidualGenerator", "CHANNELS", "UNITS"]
+
+#: residual channels, in this order in every array of the package
+CHANNELS = ("pa", "pb", "pt", "n_a", "n_b", "y")
+#: SI unit of each channel's raw residual
+UNITS = {"pa": "Pa/s", "pb": "Pa/s", "pt": "Pa/s", "n_a": "RPM", "n_b": "RPM", "y": "m/s^2"}
+_IDX = {c: i for i, c in enumerate(CHANNELS)}
+
+#: per chamber: (charge mode index, exhaust mode index) -- SPEC 1.1 (M2/M4 for A, M3/M5 for B)
+CHAMBER_MODES = {"pa": (1, 3), "pb": (2, 4)}
+
+
+class ResidualGenerator:
+    """One-step-ahead residuals of the controller's model (see the module docstring).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    params : SystemParams
+        The controller's model of the rig (``cfg.params``).
+    d : int, optional
+        Actuation delay the controller assumes [samples] (``timing.delay``).
+    extra_delay : int
+        Further samples of latency tolerated (default 2: the commands issued
+        ``d .. d + extra_delay`` samples before are all candidates).
+    stick_velocity : float
+        Breakaway friction rule's stick velocity [m/s] (the plant's rule).
+    """
+
+    def __init__(self, circuit: str, params: Any, *, d: int | None = None, extra_delay: int = 2,
+                 stick_velocity: float = 1e-3) -> None:
+        self.circuit = circuit
+        self.code = L.VC if circuit == "VC" else L.DPC
+        self.params = params
+        self.d = int(params.timing.delay if d is None else d)
+        self.extra = int(extra_delay)
+        self.Ts = float(params.timing.Ts)
+        self.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
+        tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
+        self.lag = math.exp(-self.Ts / tau)
+        g = params.geometry
+        self.estimator = VelocityEstimator(self.Ts, g.y_min, g.y_max, zero_into_stops=True)
+        self.arx = []
+        for q in (params.pumps.A, params.pumps.B):
+            self.arx.append((np.asarray(q.arx.a, float), np.asarray(q.arx.b, float),
+                             int(q.arx.delay), float(q.speed_setpoint_rpm)))
+        self._hist = 8 + self.d + self.extra + max(len(a[1]) + a[2] for a in self.arx)
+        self._rates = np.zeros((5, 2, 3))
+        self.reset()
+
+    def reset(self) -> None:
+        """At rest, every earlier command M1 with the pump off."""
+        self._cmd: deque[tuple[int, int]] = deque([(0, 0)] * self._hist, maxlen=self._hist)
+        self._prev: np.ndarray | None = None       # y, pa, pb, pt, n_a, n_b at k-1
+        self._pinv_prev = np.full(3, math.nan)     # lag-inverted pressures at k-1
+        self._rates_prev: np.ndarray | None = None  # model rates at k-1 [5, 2, 3]
+        self._acc_prev = math.nan                  # model acceleration at k-1
+        self._y2 = math.nan                        # y at k-2
+        self._n_hist = [deque([0.0] * 4, maxlen=4), deque([0.0] * 4, maxlen=4)]
+        self.estimator.reset()
+        #: the model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`
+        self.p_est = np.full(3, math.nan)
+        #: per chamber channel, the mode index (0..4) of the candidate chosen at the last update
+        self.in_force = {"pa": 0, "pb": 0, "pt": 0}
+        #: pa/pb: the residual as a fraction of the exhaust valve's model flow rate [-]
+        self.exhaust_fraction = {"pa": math.nan, "pb": math.nan}
+        #: per channel: True if every candidate command agreed (no switch in the window)
+        self.unambiguous = {"pa": True, "pb": True, "pt": True}
+        self._trusted = {"pa": True, "pb": True, "pt": True}
+        self._sp_in_force = 0
+        self._n_pred = [math.nan, math.nan]
+        self.k = 0
+
+    # ------------------------------------------------------------------ API
+    def update(self, meas: Measurement) -> np.ndarray:
+        """Residuals (see :data:`CHANNELS`, raw SI) of the reading at ``t_k``; NaN where a channel
+        cannot be judged (no previous reading, a non-finite value, not on this circuit)."""
+        z = np.array([_f(getattr(meas, c, math.nan)) for c in ("y", "pa", "pb", "pt", "n_a", "n_b")])
+        if self.code == L.DPC:
+            z[3] = math.nan
+        r = np.full(6, math.nan)
+        a = self.lag
+        pinv = (z[1:4] - a * self._prev[1:4]) / (1.0 - a) if self._prev is not None else z[1:4].copy()
+        rp = self._rates_prev
+        if rp is not None:
+            cands = [self._cmd[-1 - j] for j in range(self.d, self.d + self.extra + 1)]
+            for ci, ch in enumerate(("pa", "pb", "pt")):
+                meas_rate = (pinv[ci] - self._pinv_prev[ci]) / self.Ts
+                if not math.isfinite(meas_rate):
+                    continue
+                best, bm, bs, modes = math.inf, 0, 0, set()
+                for (m, s) in cands:
+                    res = meas_rate - rp[m, s, ci]
+                    modes.add((m, s))
+                    if abs(res) < abs(best):
+                        best, bm, bs = res, m, s
+                if ch == "pt":
+                    self._sp_in_force = bs
+                r[ci] = best
+                self.in_force[ch] = bm
+                self.unambiguous[ch] = len(modes) == 1
+                if ch in CHAMBER_MODES:
+                    hold = rp[0, 0, ci]
+                    exh = rp[CHAMBER_MODES[ch][1], 0, ci]
+                    self.exhaust_fraction[ch] = best / (exh - hold) if exh != hold else math.nan
+        # motors: one-step ARX with the applied inputs (SPEC 2.6)
+        for p, (ca, cb, delay, sp_rpm) in enumerate(self.arx):
+            n = z[4 + p]
+            ch = 3 + p
+            if (self.code == L.VC and p == 1) or not math.isfinite(n):
+                continue
+            if self.k >= len(ca):
+                nh = self._n_hist[p]
+                auto = sum(ca[i] * nh[i] for i in range(len(ca)))
+                best, pred = math.inf, math.nan
+                for s in range(-1, 2):
+                    acc = auto
+                    for j in range(len(cb)):
+                        # u[k - delay - j] = setpoint x (pump on in the command issued d + s before)
+                        idx = delay + j + self.d + s
+                        if idx < 1:
+                            idx = 1
+                        acc += cb[j] * sp_rpm * self._pump_on(p, self._cmd[-idx])
+                    res = n - acc
+                    if abs(res) < abs(best):
+                        best, pred = res, acc
+                r[ch] = best
+                self._n_pred[p] = pred
+        # position: second difference against the model's acceleration at k-1
+        y = z[0]
+        if self._prev is not None and math.isfinite(y) and math.isfinite(self._prev[0]) \
+                and math.isfinite(self._y2) and math.isfinite(self._acc_prev):
+            r[5] = (y - 2.0 * self._prev[0] + self._y2) / (self.Ts * self.Ts) - self._acc_prev
+        self._advance(z, pinv)
+        return r
+
+    def commanded(self, mode: int, pump_on: bool) -> None:
+        """Record the command applied at ``t_k`` (call after :meth:`update`)."""
+        self._cmd.append((int(mode) - 1, 1 if (pump_on and self.code == L.VC) else 0))
+        self.k += 1
+
+    def skip(self, mode: int = 1, pump_on: bool = False) -> None:
+        """A sample without a judged reading (a safe sample of the rig loop): the command is
+        recorded, and the next reading has no previous one to be compared with."""
+        self.commanded(mode, pump_on)
+        self._prev = None
+        self._rates_prev = None
+        self._acc_prev = math.nan
+        self._y2 = math.nan
+
+    def pump_in_force(self) -> bool:
+        """VC: the pump switch of the command chosen as in force at the last update."""
+        return bool(self._sp_in_force)
+
+    def speed_estimate(self, channel: str) -> float:
+        """The one-step ARX prediction of motor speed ``channel`` ("n_a", "n_b") [RPM]."""
+        return float(self._n_pred[0 if channel == "n_a" else 1])
+
+    def estimate(self, channel: str) -> float:
+        """The model's estimate of pressure ``channel`` ("pa", "pb", "pt") now [Pa] (NaN if none)."""
+        return float(self.p_est[("pa", "pb", "pt").index(channel)])
+
+    def trust(self, channel: str, ok: bool) -> None:
+        """Whether the last reading of a pressure channel may reset the model's estimate."""
+        self._trusted[channel] = ok
+
+    # ------------------------------------------------------------ internals
+    def _pump_on(self, p: int, cmd: tuple[int, int]) -> float:
+        m, s = cmd
+        if self.code == L.VC:
+            return float(s) if p == 0 else 0.0
+        return float(L.MODE_TABLE[m, L.T_PUMPA if p == 0 else L.T_PUMPB])
+
+    def _advance(self, z: np.ndarray, pinv: np.ndarray) -> None:
+        """Evaluate the model at this sample's state for the next update."""
+        y_raw = z[0]
+        est = self.estimator
+        # model estimate of the pressures: integrate with the rates of the command in force,
+        # restart from the reading whenever the reading is trusted
+        m_now, s_now = self._cmd[-1 - self.d] if self.d < len(self._cmd) else (0, 0)
+        if self._rates_prev is not None:
+            self.p_est = self.p_est + self.Ts * self._rates_prev[m_now, s_now]
+        for ci, ch in enumerate(("pa", "pb", "pt")):
+            if math.isfinite(pinv[ci]) and self._trusted[ch]:
+                self.p_est[ci] = pinv[ci]
+        if math.isfinite(y_raw):
+            y = est.clamp(y_raw)
+            v = est.velocity(y)
+            est.accept(y)
+        else:
+            est.reject(y_raw)
+            y, v = math.nan, 0.0
+        pa, pb = self.p_est[0], self.p_est[1]
+        pt = self.p_est[2] if self.code == L.VC else 0.0
+        na = z[4] if math.isfinite(z[4]) else 0.0
+        nb = z[5] if math.isfinite(z[5]) else 0.0
+        if math.isfinite(pa) and math.isfinite(pb) and math.isfinite(y) and math.isfinite(pt):
+            model_rates(pa, pb, pt, y, v, na, nb, self.code, self.mp, L.MODE_TABLE, self._rates)
+            self._rates_prev = self._rates.copy()
+            self._acc_prev = float(model_acceleration(pa, pb, y, v, self.mp))
+        else:
+            self._rates_prev = None
+            self._acc_prev = math.nan
+        self._y2 = self._prev[0] if self._prev is not None else math.nan
+        self._prev = z
+        self._pinv_prev = pinv.copy()
+        for p in range(2):
+            if math.isfinite(z[4 + p]):
+                self._n_hist[p].appendleft(float(z[4 + p]))
+
+
+def _f(v: object) -> float:
+    try:
+        x = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+    return x if math.isfinite(x) else math.nan
