@@ -252,12 +252,15 @@ def _pairs(items: tuple[str, ...], opt: str) -> dict[str, str]:
               help="Bounds of a fitted key in SI (default: docs/identification.md). Repeatable.")
 @click.option("--max-nfev", type=click.IntRange(1, 100000), default=None,
               help="Cap on optimiser evaluations (default 100 per key + 100).")
+@click.option("--latency", "latency", default="estimate", show_default=True, metavar="estimate|config|N",
+              help="Loop latency: estimate it from the log (params.timing.d_hw that fits best), keep "
+                   "the configured one, or set d_hw = N samples.")
 @click.option("--precharge-s", type=float, default=None,
               help="VC: the logged run's tank pre-charge duration [s] (default: init_time_s of the "
                    "metrics.json next to LOG, else until the replayed tank reads 200 kPa).")
 def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Path | None,
              sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None,
-             precharge_s: float | None) -> None:
+             latency: str, precharge_s: float | None) -> None:
     """Calibrate the twin to a closed-loop log (SPEC 15).
 
     LOG is the timeseries.parquet of `pneumpc run` / `pneumpc rig run` or a CSV with the
@@ -281,7 +284,8 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
         if not sep:
             raise PneumpcInputError(f"--bounds {key}={text!r} must be LO:HI, two numbers, e.g. 0.5:5")
     fit = fit_twin(log, circuit.upper(), fit_keys, config=config_file, overrides=_pairs(sets, "--set"),
-                   bounds=bnd, max_nfev=max_nfev, precharge_s=precharge_s)
+                   bounds=bnd, max_nfev=max_nfev, precharge_s=precharge_s,
+                   latency=_latency(latency))
     for k in fit.keys:
         click.echo(f"{k} = {fit.fitted[k]:.6g} +- {fit.std[k]:.2g} (start {fit.start[k]:.6g})")
     click.echo("residual RMS: " + ", ".join(
@@ -289,11 +293,31 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
         + f"; {fit.replays} replays, {fit.elapsed_s:.1f} s")
     if fit.circuit == "VC":
         click.echo(f"pre-charge: {fit.precharge['source']}")
+    lat = fit.latency
+    if lat:
+        click.echo(f"latency: command to effect {lat['delay_samples']} samples ({lat['delay_ms']:g} ms): "
+                   f"{lat['key']} = {lat['value']} ({lat['method']}; configured {lat['start']})")
+    for w in fit.warnings:
+        click.echo(f"warning: {w}", err=True)
     _write(out, fit.to_dict(), fit.to_params_dict(), fit, f"{fit.circuit} twin calibration")
     (out / "config.toml").write_text(
         f"# {fit.circuit} twin calibration: every fitted key; use with "
         f"pneumpc run NAME --config {out / 'config.toml'}\n" + tomli_w.dumps(_clean(fit.to_config_dict())))
     click.echo(f"wrote {out / 'config.toml'}")
+
+
+def _latency(text: str) -> "str | int":
+    t = str(text).strip().lower()
+    if t in ("estimate", "config"):
+        return t
+    try:
+        v = int(t)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise PneumpcInputError(f"--latency {text!r} must be 'estimate', 'config' or an integer "
+                                f"d_hw >= 0 [samples]")
+    return v
 
 
 @identify.command("simulate")

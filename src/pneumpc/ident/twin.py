@@ -295,6 +295,14 @@ class TwinFit:
         Replays of the log in all, finite-difference Jacobians included.
     elapsed_s : float
         Wall time of the fit [s].
+    latency : dict
+        The loop latency found in the log (SPEC 20): ``key``
+        (``params.timing.d_hw``), ``value`` (the hardware delay used by the
+        fit [samples]), ``start`` (the configuration's), ``delay_samples``
+        (``d_sw + d_hw``: command to effect [samples]), ``delay_ms``,
+        ``cost`` per candidate value and ``method``.
+    warnings : list of str
+        E.g. the fitted residual is not better than the start's.
     config : ExperimentConfig
         The base configuration with the fitted values applied.
     """
@@ -319,6 +327,8 @@ class TwinFit:
     replay_fit: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     base: str = ""
     precharge: dict[str, Any] = field(default_factory=dict)
+    latency: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``params.json``): ``fitted``, ``uncertainty``, per-key detail, residuals."""
@@ -343,13 +353,18 @@ class TwinFit:
             "success": self.success,
             "message": self.message,
             "precharge": dict(self.precharge),
+            "latency": dict(self.latency),
+            "warnings": list(self.warnings),
             "samples": int(self.log["t_s"].size) if self.log else 0,
             "Ts": float(self.log["Ts"]) if self.log else None,
         }
 
     def params_overrides(self) -> dict[str, float]:
         """Fitted ``params.*`` keys without the prefix (dotted SystemParams keys)."""
-        return {k[len("params."):]: v for k, v in self.fitted.items() if k.startswith("params.")}
+        out = {k[len("params."):]: v for k, v in self.fitted.items() if k.startswith("params.")}
+        if self.latency and self.latency.get("value") != self.latency.get("start"):
+            out["timing.d_hw"] = int(self.latency["value"])     # the latency found (SPEC 20)
+        return out
 
     def to_params_dict(self) -> dict[str, Any]:
         """The fitted ``params.*`` keys as nested SystemParams sections (``--params`` TOML)."""
@@ -357,7 +372,10 @@ class TwinFit:
 
     def to_config_dict(self) -> dict[str, Any]:
         """Every fitted key, nested (``pneumpc run NAME --config FILE`` reads it)."""
-        return {"circuit": self.circuit, **_nest(dict(self.fitted))}
+        flat: dict[str, Any] = dict(self.fitted)
+        if self.latency and self.latency.get("value") != self.latency.get("start"):
+            flat["params.timing.d_hw"] = int(self.latency["value"])
+        return {"circuit": self.circuit, **_nest(flat)}
 
     def plot(self) -> Any:
         """Logged vs replayed signals (default start and fit), one panel per channel."""
@@ -406,6 +424,8 @@ def fit_twin(
     scales: Mapping[str, float] | None = None,
     max_nfev: int | None = None,
     precharge_s: float | None = None,
+    latency: str | int = "estimate",
+    latency_range: Sequence[int] = (0, 1, 2, 3, 4),
 ) -> TwinFit:
     """Fit configuration keys of the twin to a closed-loop log (SPEC 15).
 
@@ -437,10 +457,22 @@ def fit_twin(
         ``init_time_s`` of the ``metrics.json`` next to a log file (as
         ``pneumpc run`` / ``rig run`` write it), else the supervisor's rule
         (:func:`replay`).
+    latency : "estimate", "config" or int
+        The loop latency -- samples between a logged command and its effect
+        (SPEC 20). ``"estimate"`` (default): the hardware delay
+        ``params.timing.d_hw`` is chosen from ``latency_range`` as the value
+        whose replay fits the log best, at the start values and again at the
+        fitted ones (a real rig, or a Modbus link, has its own latency, not
+        the simulator's); ``"config"``: as configured; an integer: that
+        ``d_hw`` [samples].
+    latency_range : sequence of int
+        Candidate ``d_hw`` values for ``"estimate"`` [samples].
 
     Returns
     -------
     TwinFit
+        With ``latency`` (what was found and used) and ``warnings`` (e.g. the
+        fitted residual is not better than the start's).
     """
     from scipy.optimize import least_squares
 
@@ -491,8 +523,71 @@ def fit_twin(
         start_rep = replay(log, cfg_at(x0), c, pre_steps)
     except SimulationError as exc:
         raise PneumpcInputError(f"the twin cannot replay the log at the default values: {exc}") from None
-    sol = least_squares(resid, x0 / typ, bounds=(lo / typ, hi / typ), method="trf", diff_step=1e-2,
-                        x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
+    start_cost = _cost(start_rep, log, chans, sc)
+    d_hw0 = int(base.params.timing.d_hw)
+    lat: dict[str, Any] = {"key": "params.timing.d_hw", "start": d_hw0}
+
+    def with_dhw(d_hw: int) -> None:
+        nonlocal base
+        base = apply_overrides(base, {"params.timing.d_hw": int(d_hw)})
+
+    def scan(x: np.ndarray, cands: Sequence[int]) -> dict[int, float]:
+        out: dict[int, float] = {}
+        keep = base
+        for dh in cands:
+            with_dhw(dh)
+            try:
+                out[int(dh)] = _cost(replay(log, cfg_at(x), c, pre_steps), log, chans, sc)
+            except (SimulationError, PneumpcConfigError):
+                out[int(dh)] = math.inf
+            n_rep[0] += 1
+        _restore(keep)
+        return out
+
+    def _restore(cfg: Any) -> None:
+        nonlocal base
+        base = cfg
+
+    if latency == "estimate":
+        cands = sorted({int(v) for v in latency_range if int(v) >= 0})
+        if not cands:
+            raise PneumpcInputError(f"latency_range {latency_range!r} needs integers >= 0")
+        costs = scan(x0, cands)
+        best = min(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
+        lat.update(method="replay cost over params.timing.d_hw at the start values",
+                   cost_start={str(k): v for k, v in costs.items()})
+        with_dhw(best)
+    elif latency == "config":
+        best = d_hw0
+        lat.update(method="as configured")
+    else:
+        if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
+            raise PneumpcInputError(f"latency = {latency!r} must be 'estimate', 'config' or an "
+                                    f"integer d_hw >= 0 [samples]")
+        best = int(latency)
+        lat.update(method="given")
+        with_dhw(best)
+
+    def solve() -> Any:
+        return least_squares(resid, x0 / typ, bounds=(lo / typ, hi / typ), method="trf",
+                             diff_step=1e-2, x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
+
+    sol = solve()
+    if latency == "estimate":
+        # the latency again at the fitted values: a neighbour that fits better is refitted once
+        xf = np.clip(sol.x * typ, lo, hi)
+        near = [v for v in (best - 1, best + 1) if v >= 0]
+        costs_fit = scan(xf, near)
+        costs_fit[best] = 2.0 * float(sol.cost)
+        nb = min(costs_fit, key=lambda k: (costs_fit[k], abs(k - best)))
+        if nb != best:
+            best = nb
+            with_dhw(best)
+            sol = solve()
+        lat["cost_fit"] = {str(k): v for k, v in sorted(costs_fit.items())}
+    Ts = float(log["Ts"])
+    d_sw = int(base.params.timing.d_sw)
+    lat.update(value=int(best), delay_samples=d_sw + int(best), delay_ms=(d_sw + int(best)) * Ts * 1e3)
     elapsed = time.perf_counter() - t0
     xf = np.clip(sol.x * typ, lo, hi)
     fit_rep = replay(log, cfg_at(xf), c, pre_steps)
@@ -505,12 +600,21 @@ def fit_twin(
     except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite J
         std = np.full(n, math.nan)
     res = {}
+    warnings: list[str] = []
     for ch in chans:
         d0 = start_rep[ch] - log[ch]
         d1 = fit_rep[ch] - log[ch]
         res[ch] = {"rms_start": float(np.sqrt(np.mean(d0 ** 2))), "max_start": float(np.max(np.abs(d0))),
                    "rms": float(np.sqrt(np.mean(d1 ** 2))), "max": float(np.max(np.abs(d1))),
                    "unit": "m" if ch == "y_m" else "Pa", "scale": sc[ch]}
+        if not res[ch]["rms"] < res[ch]["rms_start"]:
+            warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} {res[ch]['unit']} is "
+                            f"not better than the start's {res[ch]['rms_start']:.3g}")
+    fit_cost = _cost(fit_rep, log, chans, sc)
+    if not fit_cost < start_cost:
+        warnings.insert(0, f"the fitted residual (cost {fit_cost:.4g}) is not better than the start's "
+                           f"({start_cost:.4g}): the model may lack what the log shows (latency, "
+                           f"a key not fitted); check the log and the --fit keys")
     msg = str(sol.message) + (f"; {n_bad[0]} replay(s) failed and were scored as far off" if n_bad[0] else "")
     return TwinFit(
         circuit=c, keys=ks, fitted={k: float(v) for k, v in zip(ks, xf)},
@@ -519,8 +623,14 @@ def fit_twin(
         cost=float(sol.cost), nfev=int(sol.nfev), replays=n_rep[0] + 2, elapsed_s=elapsed, success=bool(sol.success),
         message=msg, scales={ch: sc[ch] for ch in chans}, config=cfg_at(xf), log=log,
         replay_start=start_rep, replay_fit=fit_rep, base=defaults.name,
-        precharge={"source": pre_src, "steps": pre_steps},
+        precharge={"source": pre_src, "steps": pre_steps}, latency=lat, warnings=warnings,
     )
+
+
+def _cost(rep: Mapping[str, np.ndarray], log: Mapping[str, np.ndarray], chans: Sequence[str],
+          sc: Mapping[str, float]) -> float:
+    """``sum r^2`` of the scaled residuals of a replay (2 x the least-squares cost)."""
+    return float(sum(np.sum(((rep[ch] - log[ch]) / sc[ch]) ** 2) for ch in chans))
 
 
 def _precharge(data: Any, circuit: str, precharge_s: float | None, Ts: float) -> tuple[int | None, str]:
