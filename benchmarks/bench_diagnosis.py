@@ -1,0 +1,84 @@
+"""Fault-detector cost per sample (SPEC 20, issue 19: <= 0.1 ms per sample).
+
+    .venv/bin/python benchmarks/bench_diagnosis.py [--circuit DPC] [--repeats 5] [--samples 2000]
+
+Feeds a :class:`pneumpc.diagnosis.FaultDetector` the readings and commands
+of a simulated fault-free run of the campaign's reference experiment
+(PTest5-Nm5 / VTest6), sample by sample as the loop does
+(``update`` -> ``substitute`` -> ``commanded``), and times each sample with
+``perf_counter``. Prints one JSON document: median, p99 and max per sample
+[ms], the target and whether it is met, and the machine's load average
+(the machine is shared: say what load the figures were measured under).
+The compile (numba, cached) happens before timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--circuit", default="DPC", choices=["DPC", "VC"])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--samples", type=int, default=2000, help="samples timed per repeat")
+    ap.add_argument("--thresholds", default=None, help="thresholds file (default: the packaged one)")
+    args = ap.parse_args()
+
+    from pneumpc.diagnosis import FaultDetector, load_thresholds
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.experiments.runner import simulate_experiment
+    from pneumpc.rig.campaign import REFERENCE
+    from pneumpc.signals import Measurement
+
+    cfg = get_experiment(REFERENCE[args.circuit])
+    res = simulate_experiment(cfg)
+    d = res.data
+    n = d["t_s"].size
+    th = load_thresholds(args.circuit, args.thresholds)
+    det = FaultDetector(args.circuit, cfg.params, th)
+    meas = [Measurement(float(d["t_s"][k]), float(d["y_m"][k]), float(d["pa_Pa"][k]),
+                        float(d["pb_Pa"][k]), float(d["pt_Pa"][k]), float(d["n_a_rpm"][k]),
+                        float(d["n_b_rpm"][k])) for k in range(n)]
+    modes = d["mode"].astype(int).tolist()
+    pumps = d["pump_on"].astype(bool).tolist()
+    for k in range(min(n, 50)):          # compile / load the kernels
+        det.update(meas[k])
+        det.commanded(modes[k], pumps[k])
+    load0 = os.getloadavg()
+    times = []
+    for _ in range(args.repeats):
+        det.reset()
+        for i in range(args.samples):
+            k = i % n
+            if k == 0 and i:
+                det.reset()
+            t0 = time.perf_counter()
+            det.update(meas[k])
+            det.substitute(meas[k])
+            det.commanded(modes[k], pumps[k])
+            times.append(time.perf_counter() - t0)
+    ms = np.asarray(times) * 1e3
+    doc = {
+        "benchmark": "fault detector per sample (update + substitute + commanded)",
+        "circuit": args.circuit, "experiment": cfg.name, "samples_timed": int(ms.size),
+        "per_sample_ms": {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+                          "max": float(np.max(ms)), "mean": float(np.mean(ms))},
+        "target_ms": 0.1, "target_met_median": bool(np.median(ms) <= 0.1),
+        "target_met_p99": bool(np.percentile(ms, 99) <= 0.1),
+        "alarms_on_the_fault_free_run": len(det.alarms),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                    "processor": platform.processor() or platform.machine(),
+                    "load_average_before": load0, "load_average_after": os.getloadavg()},
+    }
+    print(json.dumps(doc, indent=1))
+
+
+if __name__ == "__main__":
+    main()
