@@ -35,6 +35,7 @@ from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 import numpy as np
 
 from pneumpc.control.supervisor import TankSupervisor
+from pneumpc.diagnosis import FaultDetector
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
 from pneumpc.models import static_friction
 from pneumpc.signals import OUTPUTS_OFF, Measurement, Outputs, outputs_for_mode
@@ -131,12 +132,15 @@ class Command:
         The controller's ``last_solve`` (None during the pre-charge or when
         the loop overrode the controller).
     fallback : str
-        Why the loop (not the controller) commanded M1: a stuck sensor; ""
-        otherwise. The controller's own reasons are in ``info.fallback``.
+        Why the loop (not the controller) commanded M1: a stuck sensor, the
+        fault detector's safe state; "" otherwise. The controller's own
+        reasons are in ``info.fallback``.
     tracking_started : bool
         True on the first tracking sample (``phase == "track"`` and ``k == 0``),
         the one test every driver uses for the pre-charge -> tracking switch
         (the tracking clock and energy start there).
+    alarms : tuple of Alarm
+        Faults the detector (:mod:`pneumpc.diagnosis`) raised at this sample.
     """
 
     outputs: Outputs
@@ -148,6 +152,7 @@ class Command:
     info: Any = None
     fallback: str = ""
     tracking_started: bool = False
+    alarms: tuple = ()
 
     @property
     def reason(self) -> str:
@@ -348,6 +353,13 @@ class ControlLoop:
         the controller with ``observe``) with the reason in
         :attr:`Command.fallback`. The rig loop uses one; the simulated closed
         loop does not (its sensors cannot stick).
+    diagnosis : FaultDetector, optional
+        The fault detector of SPEC 20 (:mod:`pneumpc.diagnosis`), fed every
+        tracking sample's reading and command. Its reactions act here: a
+        degraded sensor is replaced by the model's estimate before the
+        controller sees the reading; after a ``safe`` reaction every output
+        is off for the rest of the run (recorded, reason in ``fallback``).
+        Its alarms are in :attr:`Command.alarms`.
     tank : pneumpc.params.TankThresholds, optional
         Thresholds of the default supervisor [Pa] (the rig's, e.g.
         ``plant.params.tank``; the default parameters' when None).
@@ -360,7 +372,8 @@ class ControlLoop:
 
     def __init__(self, controller: Controller, setpoint: Any, *, n_steps: int, Ts: float,
                  circuit: str, supervisor: Any = None,
-                 detector: StuckSensorDetector | None = None, tank: Any = None) -> None:
+                 detector: StuckSensorDetector | None = None, tank: Any = None,
+                 diagnosis: FaultDetector | None = None) -> None:
         if circuit not in ("DPC", "VC"):
             raise PneumpcConfigError(f"circuit = {circuit!r} must be 'DPC' or 'VC'")
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
@@ -376,6 +389,7 @@ class ControlLoop:
         self.window_length = int(controller.window_length)
         self.windows = setpoint_windows(setpoint, self.n_steps, self.window_length, self.Ts)
         self.detector = detector
+        self.diagnosis = diagnosis
         self._observe = getattr(controller, "observe", None)
         self.phase = "idle"
         self.k = 0
@@ -393,6 +407,8 @@ class ControlLoop:
         self.controller.reset()
         if self.detector is not None:
             self.detector.reset()
+        if self.diagnosis is not None:
+            self.diagnosis.reset()
         self.k = 0
         self.precharge_steps = 0
         if self.is_vc:
@@ -484,9 +500,21 @@ class ControlLoop:
                 f"ControlLoop.decide called in phase {self.phase!r}; call start() first "
                 f"(and no more than n_steps = {self.n_steps} tracking samples)")
         k = self.k
+        diag = self.diagnosis
+        alarms: tuple = ()
+        if diag is not None:
+            # SPEC 20: residuals of this reading, then the reactions (degrade: the model's
+            # estimate replaces a failed sensor before anyone else reads it)
+            alarms = tuple(diag.update(meas, t_s=round(k * self.Ts, 9)))
+            meas = diag.substitute(meas)
         pump_on = bool(self.supervisor.update(meas.pt)) if self.is_vc else False
         window = self.windows[k]
         reason = self.detector.update(meas) if self.detector is not None else ""
+        safe = diag is not None and diag.safe
+        if safe:
+            pump_on = False
+            last = next((a for a in reversed(diag.alarms) if a.action == "safe"), None)
+            reason = "safe state: " + (f"{last.kind}:{last.target} detected" if last else "fault")
         if reason:
             if self._observe is not None:
                 self._observe(meas, 1, pump_on)
@@ -496,11 +524,14 @@ class ControlLoop:
             info = getattr(self.controller, "last_solve", None)
         if self.detector is not None:
             self.detector.commanded(mode, pump_on)
+        if diag is not None:
+            diag.commanded(mode, pump_on)
         self.k = k + 1
         if self.k >= self.n_steps:
             self.phase = "done"
-        return Command(outputs_for_mode(self.circuit, mode, pump_on), mode, pump_on, "track", k,
-                       float(window[0]), info, reason, k == 0)
+        outputs = OUTPUTS_OFF if safe else outputs_for_mode(self.circuit, mode, pump_on)
+        return Command(outputs, mode, pump_on, "track", k, float(window[0]), info, reason, k == 0,
+                       alarms)
 
     def safe_command(self, meas: Measurement | None, why: str) -> Command:
         """M1 with every output off for this sample, decided by the rig (not the controller).
@@ -516,6 +547,8 @@ class ControlLoop:
                 self._observe(meas, 1, False)
             if self.detector is not None:
                 self.detector.commanded(1, False)
+            if self.diagnosis is not None:
+                self.diagnosis.skip()         # no reading judged this sample
             yd = float(self.windows[k][0])
             self.k = k + 1
             if self.k >= self.n_steps:
