@@ -24,12 +24,12 @@ Y0 = 0.05
 
 def _hold_series(n: int, *, true_mode: int, cmd_mode: int = 1, p0=(3.0e5, 2.5e5), noise=0.0,
                  seed=0, circuit="DPC") -> dict[str, np.ndarray]:
-    """A carriage held at Y0 (a stop holds it: y = y_min) whose chambers evolve by the model's
-    own rates in ``true_mode`` while ``cmd_mode`` is logged as commanded; pressures pass the
-    discrete RC filter the residual generator inverts."""
+    """A carriage held at Y0 (mid-stroke, by the hand of the test) whose chambers evolve by the
+    model's own rates in ``true_mode`` while ``cmd_mode`` is logged as commanded; pressures
+    pass the discrete RC filter the residual generator inverts."""
     gen = ResidualGenerator(circuit, P)
     a = gen.lag
-    y = P.geometry.y_min
+    y = Y0
     rng = np.random.default_rng(seed)
     pt, pf = np.array(p0, float), np.array(p0, float)
     rates = np.zeros((5, 2, 3))
@@ -59,9 +59,9 @@ def test_residuals_vanish_when_the_plant_is_the_model():
 def test_an_exhaust_valve_open_while_commanded_closed_shows_its_own_flow():
     """The oracle: EV1 open (M4 in force) while M1 is commanded -> the chamber A residual equals
     the model's M4 rate minus its M1 rate, i.e. exhaust fraction 1; chamber B is untouched."""
-    s = _hold_series(40, true_mode=4, cmd_mode=1)
+    s = _hold_series(8, true_mode=4, cmd_mode=1)
     gen = ResidualGenerator("DPC", P)
-    for k in range(40):
+    for k in range(8):
         m = Measurement(k * TS, s["y_m"][k], s["pa_Pa"][k], s["pb_Pa"][k], math.nan, 0.0, 0.0)
         r = gen.update(m)
         gen.commanded(1, False)
@@ -91,7 +91,7 @@ def test_calibrated_thresholds_raise_no_alarm_on_their_own_runs_and_name_the_des
 
 def test_an_exhaust_valve_stuck_open_is_detected_and_isolated():
     th, _ = _thresholds()
-    s = _hold_series(100, true_mode=4, cmd_mode=1, noise=100.0, seed=7)
+    s = _hold_series(30, true_mode=4, cmd_mode=1, noise=100.0, seed=7)
     al = replay_alarms("DPC", s, params=P, thresholds=th)
     assert al, "no alarm"
     assert (al[0].kind, al[0].target) == ("stuck-open", "EV1")

@@ -219,3 +219,49 @@ def test_rig_run_log(tmp_path):
     assert out.returncode == 0, out.stderr
     fit = fit_twin(run / "timeseries.parquet", "DPC", KEYS)
     _check_recovered(fit, 0.05)
+
+
+@pytest.mark.slow
+def test_modbus_log_of_a_nominal_rig_gives_the_nominal_keys_and_its_latency(tmp_path):
+    """SPEC 20 / issue 19: `rig run --io modbus` against a nominal virtual rig. The link adds one
+    sample between command and effect; fitted at the simulator's latency the fit drifted (M 1.43,
+    friction 1.20, a residual worse than the start's). With the latency estimated from the log the
+    keys stay at the nominal values within 5 %, the latency found is reported and nothing warns."""
+    pytest.importorskip("pymodbus")
+    from pneumpc.rig.campaign import _ServerProcess
+    from pneumpc.rig.io import ModbusIO
+    from pneumpc.rig.runner import run_on_rig
+
+    cfg = get_experiment("PTest5-Nm5")
+    srv = _ServerProcess("DPC", cfg.name, None, 0.1)
+    try:
+        io = ModbusIO("127.0.0.1", srv.port, "DPC", cfg.params.timing.Ts)
+        run = run_on_rig(cfg, io, tmp_path / "rig", duration_s=4.0, force=True, figures=False)
+    finally:
+        srv.stop()
+    fit = fit_twin(tmp_path / "rig" / "timeseries.parquet", "DPC", KEYS)
+    for k in HIDDEN:
+        assert fit.fitted[k] == pytest.approx(fit.start[k], rel=0.05), (k, fit.fitted[k])
+    lat = fit.latency
+    assert lat["key"] == "params.timing.d_hw" and lat["start"] == cfg.params.timing.d_hw
+    assert lat["value"] >= lat["start"]            # the link never makes the effect earlier
+    assert lat["delay_samples"] == cfg.params.timing.d_sw + lat["value"]
+    assert not fit.warnings, fit.warnings
+    assert run.metrics["loop"]["overrun_fraction"] <= 0.05, "the machine was too loaded to judge"
+
+
+def test_latency_is_found_in_a_log_one_sample_late():
+    """A log whose commands act one sample later than the twin assumes: d_hw + 1 is found."""
+    quiet = _log("PTest5-Nm5", {**NOISE_OFF, "params.timing.d_hw": 2})
+    fit = fit_twin(quiet, "DPC", KEYS)
+    assert fit.latency["value"] == 2 and fit.latency["start"] == 1
+    _check_recovered(fit, 0.05)
+    assert fit.to_config_dict()["params"]["timing"]["d_hw"] == 2
+
+
+def test_a_fit_that_is_not_better_than_its_start_warns():
+    """At the truth already (nothing to gain), with a latency forced wrong: a warning, not silence."""
+    quiet = _log("PTest5-Nm5", NOISE_OFF)
+    fit = fit_twin(quiet, "DPC", "params.geometry.M", latency=3, max_nfev=5,
+                   bounds={"params.geometry.M": (0.99, 1.01)})
+    assert fit.warnings and "not better than the start" in fit.warnings[0]

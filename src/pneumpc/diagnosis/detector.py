@@ -212,6 +212,7 @@ class FaultDetector:
         self._last = np.full(n, math.nan)
         self._same = np.zeros(n, dtype=np.int64)
         self._motor_low = [0.0, 0.0]
+        self._pending = np.zeros(n)        # a jump beyond `spike` awaiting the next sample
         self.alarms: list[Alarm] = []
         self._seen: set[tuple[str, str]] = set()
         #: sensors replaced by the model's estimate ("degrade")
@@ -251,36 +252,55 @@ class FaultDetector:
         for i, c in enumerate(CHANNELS):
             zi = z[i]
             if not math.isfinite(zi) or c in self.degraded:
+                self._pending[i] = 0.0
                 continue
             if c in ("n_a", "n_b"):
                 p = 0 if c == "n_a" else 1
                 self._motor_low[p] = 0.9 * self._motor_low[p] + 0.1 * min(zi, 0.0)
-            if abs(zi) > self._spike[i] and c != "n_a" and c != "n_b":
-                kind = "spike"
-                new += self._raise(t, kind, c, c, float(abs(zi)), "spike")
-                continue
-            ctx = self._context(c)
-            for s, g in ((0, self._gp), (1, self._gm)):
-                inc = (zi if s == 0 else -zi) - self._nu
-                g[i] = max(0.0, g[i] + inc)
-                ev = self._ctx[i][s]
-                if g[i] == 0.0:
-                    ev.clear()
-                elif inc > 0:
-                    ev[ctx] = ev.get(ctx, 0.0) + inc
-                if g[i] > self._h[i]:
-                    context = max(ev, key=ev.get) if ev else ctx
-                    sign = 1 if s == 0 else -1
-                    kind, target = self._isolate(c, sign, context)
-                    new += self._raise(t, kind, target, c, float(g[i]), "cusum")
-                    g[i] = 0.0
-                    ev.clear()
+            # spike: a jump beyond `spike` answered by one of the other sign at the next sample
+            # (a reading that jumped and came back, or a step: the model's rates never do that);
+            # a jump that is not answered goes to the CUSUM one sample late
+            feed = [zi]
+            if c not in ("n_a", "n_b"):
+                pend = self._pending[i]
+                if pend != 0.0 and zi * pend < 0.0 and abs(zi) > 0.5 * self._spike[i]:
+                    self._pending[i] = 0.0
+                    new += self._raise(t, "spike", c, c, float(abs(pend)), "spike")
+                    continue
+                if abs(zi) > self._spike[i]:
+                    feed = [pend] if pend != 0.0 else []
+                    self._pending[i] = zi
+                else:
+                    feed = ([pend] if pend != 0.0 else []) + [zi]
+                    self._pending[i] = 0.0
+            for zv in feed:
+                new += self._cusum(i, c, zv, t)
         self._k += 1
         return new
 
     def commanded(self, mode: int, pump_on: bool) -> None:
         """Record the command applied at this sample (after :meth:`update`)."""
         self.gen.commanded(mode, pump_on)
+
+    def _cusum(self, i: int, c: str, zi: float, t: float) -> list[Alarm]:
+        """One step of channel ``i``'s two-sided CUSUM; the alarm it raises, isolated."""
+        out: list[Alarm] = []
+        ctx = self._context(c)
+        for s, g in ((0, self._gp), (1, self._gm)):
+            inc = (zi if s == 0 else -zi) - self._nu
+            g[i] = max(0.0, g[i] + inc)
+            ev = self._ctx[i][s]
+            if g[i] == 0.0:
+                ev.clear()
+            elif inc > 0:
+                ev[ctx] = ev.get(ctx, 0.0) + inc
+            if g[i] > self._h[i]:
+                context = max(ev, key=ev.get) if ev else ctx
+                kind, target = self._isolate(c, 1 if s == 0 else -1, context)
+                out += self._raise(t, kind, target, c, float(g[i]), "cusum")
+                g[i] = 0.0
+                ev.clear()
+        return out
 
     def skip(self) -> None:
         """A sample the loop commanded safe without judging a reading (every output off)."""
