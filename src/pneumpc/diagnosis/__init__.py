@@ -4,11 +4,11 @@ loop (tests/test_layering.py)."""
 
 from pneumpc.diagnosis.detector import (
     ACTIONS, DEFAULT_REACTIONS, Alarm, FaultDetector, isolate, parse_reactions, replay_alarms,
-    replay_residuals,
+    replay_residuals, score_detection,
 )
 from pneumpc.diagnosis.residuals import CHANNELS, UNITS, ResidualGenerator
 from pneumpc.diagnosis.thresholds import Thresholds, calibrate, load_thresholds
 
 __all__ = ["ACTIONS", "DEFAULT_REACTIONS", "Alarm", "FaultDetector", "isolate", "parse_reactions",
-           "replay_alarms", "replay_residuals", "CHANNELS", "UNITS", "ResidualGenerator",
+           "replay_alarms", "replay_residuals", "score_detection", "CHANNELS", "UNITS", "ResidualGenerator",
            "Thresholds", "calibrate", "load_thresholds"]

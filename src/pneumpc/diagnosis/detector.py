@@ -38,7 +38,7 @@ from pneumpc.errors import PneumpcConfigError
 from pneumpc.signals import Measurement
 
 __all__ = ["Alarm", "FaultDetector", "DEFAULT_REACTIONS", "ACTIONS", "isolate",
-           "replay_residuals", "replay_alarms", "parse_reactions"]
+           "replay_residuals", "replay_alarms", "parse_reactions", "score_detection"]
 
 #: what a reaction may be
 ACTIONS = ("alarm", "degrade", "safe")
@@ -414,3 +414,39 @@ def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any
         det.update(m, None if ts is None else float(ts[k]))
         det.commanded(int(mode[k]), bool(pump[k]))
     return det.alarms
+
+
+def score_detection(target: str, alarms: "list[Mapping[str, Any]]", onset_s: float,
+                    end_s: float = math.inf, *, grace_s: float = 0.5) -> dict[str, Any]:
+    """The ``faults.json`` fields of SPEC 20 for one injected fault.
+
+    Parameters
+    ----------
+    target : str
+        The injected fault's target (``EV1``, ``rod``, ``A``, ``pb``, ...).
+    alarms : list of mappings
+        The run's ``metrics.json`` ``alarms``.
+    onset_s, end_s : float
+        The fault's window on the tracking clock [s]; alarms up to ``grace_s``
+        after its end still count.
+
+    Returns
+    -------
+    dict
+        ``detected`` (an alarm in the window), ``detection_ms`` (first alarm
+        minus onset [ms], None if none), ``isolated`` (that first alarm names
+        ``target``), ``action`` (its reaction), ``alarm`` (``KIND:TARGET`` of
+        it), ``false_alarms`` (alarms before the onset).
+    """
+    eps = 1e-9
+    before = [a for a in alarms if a["t_s"] < onset_s - eps]
+    inside = [a for a in alarms if onset_s - eps <= a["t_s"] < end_s + grace_s]
+    first = inside[0] if inside else None
+    return {
+        "detected": first is not None,
+        "detection_ms": None if first is None else round((first["t_s"] - onset_s) * 1e3, 3),
+        "isolated": bool(first is not None and first["target"] == target),
+        "action": None if first is None else first["action"],
+        "alarm": None if first is None else f"{first['kind']}:{first['target']}",
+        "false_alarms": len(before),
+    }
