@@ -33,7 +33,7 @@ def main() -> None:
 
     from pneumpc.diagnosis import FaultDetector, load_thresholds
     from pneumpc.experiments.registry import get_experiment
-    from pneumpc.experiments.runner import simulate_experiment
+    from pneumpc.runs.runner import simulate_experiment
     from pneumpc.rig.campaign import REFERENCE
     from pneumpc.signals import Measurement
 

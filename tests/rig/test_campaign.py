@@ -12,7 +12,9 @@ from pneumpc.rig.campaign import campaign_faults, run_campaign
 from pneumpc.rig.faults import KINDS, parse_fault
 
 FIELDS = {"fault", "survived", "detected", "safe_state_ms", "max_abs_error_mm", "recovered",
-          "data_complete"}
+          "data_complete",
+          # SPEC 20: the fault detector's verdict
+          "detection_ms", "isolated", "action", "alarms"}
 
 
 def test_the_standard_campaign_covers_every_kind_both_directions():
@@ -37,6 +39,13 @@ def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
     loss = doc["faults"][0]
     assert loss["detected"] and loss["safe_state_ms"] is not None
     assert 0.0 <= loss["safe_state_ms"] <= 100.0 + 20.0
+    # SPEC 20: a stuck pressure sensor and an exhaust valve stuck open are named within 300 ms
+    for e in doc["faults"][1:]:
+        assert e["detected"] and e["isolated"], e
+        assert 0.0 <= e["detection_ms"] <= 300.0, e
+        assert e["false_alarms"] == 0, e
+    assert doc["baseline"]["alarms"] == []
     md = (tmp_path / "faults.md").read_text()
     assert "Baseline (no fault)" in md and "stuck-open:EV1" in md
+    assert "Fault detection (SPEC 20)" in md
     assert (tmp_path / "faults.html").read_text().startswith("<!doctype html>")

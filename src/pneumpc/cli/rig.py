@@ -83,10 +83,16 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="As `pneumpc run --set`. Repeatable.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
+@click.option("--reaction", "reactions", multiple=True, metavar="KIND[:TARGET]=ACTION",
+              help="Fault detector reaction (alarm, degrade, safe), e.g. stuck-open:EV1=safe "
+                   "(defaults: docs/diagnosis.md). Repeatable.")
+@click.option("--no-diagnosis", is_flag=True, help="Run without the fault detector (SPEC 20).")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
-        sets: tuple[str, ...], force: bool, csv: bool) -> None:
+        sets: tuple[str, ...], force: bool, csv: bool, reactions: tuple[str, ...],
+        no_diagnosis: bool) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
+    from pneumpc.diagnosis import parse_reactions
     from pneumpc.errors import PneumpcInputError
     from pneumpc.runs.records import prepare_run_dir
     from pneumpc.rig.faults import parse_faults
@@ -97,11 +103,18 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     fl = parse_faults(faults, cfg.circuit)
     if duration is not None and not duration > 0:
         raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")
+    react = parse_reactions(reactions)
     io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
     prepare_run_dir(out, force=force)
+
+    def on_alarm(a) -> None:  # the status line of a fault (SPEC 20)
+        click.echo(f"  ALARM t = {a.t_s:.2f} s: {a.kind}:{a.target} ({a.residual} residual, "
+                   f"{a.test} test) -> {a.action}", err=True)
+
     try:
         with _sigterm_as_interrupt():
-            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl)
+            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl,
+                           diagnosis=not no_diagnosis, reactions=react, on_alarm=on_alarm)
     except KeyboardInterrupt:
         click.echo(f"interrupted: outputs off; the samples so far are in {out}/timeseries.parquet",
                    err=True)
@@ -115,6 +128,10 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
                f"{lp['period_ms']['p99']:.3f} ms; I/O p99 {lp['io_ms']['p99']:.3f} ms; overruns "
                f"{lp['overruns']} ({100 * lp['overrun_fraction']:.2f} %); I/O errors {lp['io_errors']}; "
                f"{lp['scheduling']}")
+    al = m.get("alarms")
+    if al is not None:
+        click.echo("  alarms: " + ("none" if not al else "; ".join(
+            f"{a['kind']}:{a['target']} at {a['t_s']:.2f} s -> {a['action']}" for a in al)))
     click.echo(f"wrote {out} ({r.status}{': ' + r.reason if r.reason else ''})")
     if r.status != "complete":
         sys.exit(1)

@@ -22,10 +22,11 @@ __all__ = ["config_fingerprint", "source_fingerprint", "RESULT_SHAPING", "NOT_RE
 
 #: what shapes a run's result, hashed by :func:`source_fingerprint` (an allow-list, DESIGN 2): the
 #: base modules, the physics, the plants, the controllers, the loop, the experiment definition and
-#: scoring, and the run-folder writer that assembles metrics.json. A folder ends in "/".
+#: scoring, the fault detector (metrics.json alarms, SPEC 20), and the run-folder writer that
+#: assembles metrics.json. A folder ends in "/".
 RESULT_SHAPING: tuple[str, ...] = (
     "__init__.py", "_version.py", "errors.py", "params.py", "modes.py", "signals.py", "data/",
-    "models/", "plant/", "control/", "loop.py", "closedloop.py", "experiments/",
+    "models/", "plant/", "control/", "diagnosis/", "loop.py", "closedloop.py", "experiments/",
     "runs/__init__.py", "runs/records.py", "runs/runner.py",
 )
 #: what does not (presentation, orchestration, hardware I/O, benchmarks, identification); listed

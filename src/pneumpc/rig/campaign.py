@@ -23,10 +23,13 @@ from typing import Any, Callable
 import numpy as np
 
 from pneumpc.loop import n_samples
+from pneumpc.diagnosis import score_detection
 from pneumpc.rig.faults import Fault, parse_fault
 
 __all__ = ["run_campaign", "campaign_faults", "REFERENCE"]
 
+#: the fault kinds SPEC 20 asks to be detected within 300 ms and isolated
+TARGET_KINDS = ("stuck-open", "stuck-closed", "pump-fail", "leak", "stuck", "drift", "spike", "dropout")
 #: the experiment each circuit's campaign runs (PTest5 at Nm = 3 stalls in the rig variant, SSE "#")
 REFERENCE = {"DPC": "PTest5-Nm5", "VC": "VTest6"}
 
@@ -42,7 +45,7 @@ def campaign_faults(circuit: str, t0: float, dur: float) -> list[Fault]:
         f"drift:y:{a}:{d}:0.004", f"drift:y:{a}:{d}:-0.004",
         f"noise:pa:{a}:{d}:5000",
         f"stuck-open:EV1:{a}:{d}", f"stuck-closed:CV1:{a}:{d}",
-        f"leak:rod:{a}:{d}:30",
+        f"leak:rod:{a}:{d}:10",          # SPEC 20: the rod leak x10
         f"pump-fail:A:{a}:{d}",
         f"comms-delay:link:{a}:{d}:30",
         f"comms-loss:link:{a}:0.5",
@@ -148,8 +151,21 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     reasons = sorted({r.split(":")[0] for r in fb[in_fault] if counts(r)})
     trips = [ev for ev in server.events if ev.kind == "watchdog"] if server is not None else []
     onset = [ev for ev in server.events if ev.kind == "fault-on"] if server is not None else []
-    e["detected"] = bool(reasons) or (link and bool(trips))
-    e["detected_by"] = reasons + (["watchdog"] if trips and link else [])
+    # SPEC 20: the fault detector's alarms (metrics.json "alarms"), scored against the fault
+    alarms = run.metrics.get("alarms") or []
+    e["alarms"] = alarms
+    if fault is not None:
+        sc = score_detection(fault.target, alarms, a, b)
+    else:
+        sc = score_detection("", alarms, math.inf)
+    e["detection_ms"] = sc["detection_ms"]
+    e["isolated"] = sc["isolated"] if not link else None
+    e["action"] = sc["action"]
+    e["alarm"] = sc["alarm"]
+    e["false_alarms"] = sc["false_alarms"] if fault is not None else len(alarms)
+    e["detected"] = sc["detected"] or bool(reasons) or (link and bool(trips))
+    e["detected_by"] = ([f"alarm {sc['alarm']}"] if sc["detected"] else []) + reasons + (
+        ["watchdog"] if trips and link else [])
     safe_ms = None
     if fault is not None and fault.kind == "comms-loss" and trips and onset:
         # the rig's watchdog switched every output off (or found them off: 0 ms)
@@ -217,7 +233,9 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
         else:
             entries.append(e)
         echo(f"{e['fault']:<32} survived={e['survived']!s:<5} detected={e['detected']!s:<5} "
-             f"max|e|={_f(e['max_abs_error_mm'])} mm  rmse={_f(e.get('rmse_mm'))} mm")
+             f"alarm={e.get('alarm') or '-'} after {_f(e.get('detection_ms'), '.0f')} ms "
+             f"isolated={e.get('isolated')!s:<5} max|e|={_f(e['max_abs_error_mm'])} mm  "
+             f"rmse={_f(e.get('rmse_mm'))} mm")
     doc = {
         "circuit": circuit, "experiment": cfg.name, "duration_s": duration_s,
         "watchdog_ms": watchdog_s * 1e3, "io": "modbus (virtual rig on 127.0.0.1)",
@@ -238,14 +256,18 @@ def _f(v: Any, spec: str = ".2f") -> str:
 def _rows(doc: dict[str, Any]) -> list[list[str]]:
     rows = []
     for e in doc["faults"]:
+        iso = e.get("isolated")
         rows.append([e["fault"], "yes" if e["survived"] else "NO", "yes" if e["detected"] else "no",
-                     ", ".join(e.get("detected_by", [])) or "—", _f(e["safe_state_ms"], ".0f"),
+                     ", ".join(e.get("detected_by", [])) or "—", _f(e.get("detection_ms"), ".0f"),
+                     "—" if iso is None else ("yes" if iso else "NO"), e.get("action") or "—",
+                     _f(e["safe_state_ms"], ".0f"),
                      _f(e["max_abs_error_mm"]), _f(e.get("rmse_mm")), _f(e.get("delta_rmse_mm"), "+.2f"),
                      "yes" if e["recovered"] else "no", "yes" if e["data_complete"] else "NO"])
     return rows
 
 
-_HEAD = ["fault", "survived", "detected", "by", "safe state [ms]", "max abs error [mm]",
+_HEAD = ["fault", "survived", "detected", "by", "detection [ms]", "isolated", "action",
+         "safe state [ms]", "max abs error [mm]",
          "RMSE [mm]", "ΔRMSE [mm]", "recovered", "data complete"]
 
 
@@ -260,6 +282,15 @@ def _verdict(doc: dict[str, Any]) -> list[str]:
     mild = [e["fault"] for e in doc["faults"] if e not in worse]
     if mild:
         out.append("Within 0.5 mm of the baseline: " + ", ".join(mild) + ".")
+    # SPEC 20's targets: actuator and sensor faults detected within 300 ms and isolated
+    tgt = [e for e in doc["faults"] if e["kind"] in TARGET_KINDS]
+    ok = [e for e in tgt if e.get("isolated") and e.get("detection_ms") is not None
+          and e["detection_ms"] <= 300.0]
+    out.append(f"Fault detection (SPEC 20): {len(ok)} of {len(tgt)} actuator and sensor faults "
+               f"detected within 300 ms of their onset and isolated"
+               + (f"; not: {', '.join(e['fault'] for e in tgt if e not in ok)}." if len(ok) < len(tgt)
+                  else ".")
+               + f" Alarms on the baseline run: {len(base.get('alarms') or [])}.")
     bad = [e["fault"] for e in doc["faults"] if not (e["survived"] and e["data_complete"])]
     out.append("Every fault survived with complete data." if not bad else
                "NOT survived or incomplete: " + ", ".join(bad) + ".")

@@ -33,12 +33,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from pneumpc.closedloop import COLUMNS, ClosedLoopResult, RowTable, check_pairing, make_result, sample_row
 from pneumpc.errors import PneumpcInputError
+from pneumpc.diagnosis import FaultDetector
 from pneumpc.loop import ControlLoop, StuckSensorDetector, n_samples
 from pneumpc.rig.io import RigIOError
 from pneumpc.signals import OUTPUTS_OFF
@@ -218,7 +219,10 @@ class RigLoop:
                  duration_s: float | None = None, force: bool = False, csv: bool = False,
                  figures: bool = True, realtime: bool = True, faults: tuple = (),
                  max_link_loss_s: float = 1.0, progress: Callable[[int, int], None] | None = None,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None, diagnosis: bool = True,
+                 reactions: Mapping[str, str] | None = None,
+                 on_alarm: Callable[[Any], None] | None = None,
+                 thresholds: Any = None) -> None:
         from pneumpc.experiments.build import make_parts
         from pneumpc.runs.records import prepare_run_dir
 
@@ -238,10 +242,15 @@ class RigLoop:
         self.run_dir = prepare_run_dir(out_dir, force=force)
         _, self.controller, supervisor, setpoint = make_parts(cfg)
         check_pairing(self.controller, cfg.circuit, Ts)
-        det = StuckSensorDetector(cfg.circuit, cfg.params,
-                                  getattr(self.controller, "d", cfg.params.timing.delay))
+        d = getattr(self.controller, "d", cfg.params.timing.delay)
+        det = StuckSensorDetector(cfg.circuit, cfg.params, d)
+        # the fault detector of SPEC 20 (thresholds from fault-free runs, docs/diagnosis.md)
+        self.diagnosis = (FaultDetector(cfg.circuit, cfg.params, thresholds, d=d, reactions=reactions)
+                          if diagnosis else None)
+        self.on_alarm = on_alarm
         self.loop = ControlLoop(self.controller, setpoint, n_steps=n_steps, Ts=Ts,
-                                circuit=cfg.circuit, supervisor=supervisor, detector=det)
+                                circuit=cfg.circuit, supervisor=supervisor, detector=det,
+                                diagnosis=self.diagnosis)
         self.is_vc = cfg.circuit == "VC"
         self.rows = RowTable(COLUMNS + LOOP_COLUMNS)
         self.e0: dict[str, float] | None = None     # energy at the first tracking sample
@@ -268,6 +277,10 @@ class RigLoop:
                     "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun)})
         self.rows.add(row)
         self.writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
+
+    def _alarms(self) -> list[dict[str, Any]] | None:
+        """The live detector's alarms (metrics.json ``alarms``); None without a detector."""
+        return None if self.diagnosis is None else self.diagnosis.alarm_dicts
 
     def _tracking_started(self, cmd: Any) -> None:
         """VC: the pre-charge's time and energy, on disk before tracking is recorded."""
@@ -358,6 +371,9 @@ class RigLoop:
                 i += missed
                 continue
             pending = cmd.outputs
+            if cmd.alarms and self.on_alarm is not None:
+                for a in cmd.alarms:           # rare: the status line (SPEC 20)
+                    self.on_alarm(a)
             if cmd.phase == "track":
                 self._record(cmd, reading, period, t_done - t_io, io_s, False)
                 if self.progress is not None and cmd.k % 50 == 0:
@@ -458,12 +474,13 @@ class RigLoop:
         metrics: dict[str, Any] = {}
         if len(df) >= 2:
             try:
-                metrics = run_metrics(cfg, df, result)
+                metrics = run_metrics(cfg, df, result, alarms=self._alarms())
             except Exception as exc:  # noqa: BLE001 - a short or broken record still keeps its data
                 metrics = {"experiment": cfg.name, "circuit": cfg.circuit,
                            "metrics_error": f"{type(exc).__name__}: {exc}"}
         else:
             metrics = {"experiment": cfg.name, "circuit": cfg.circuit}
+        metrics["alarms"] = self._alarms()
         metrics["loop"] = loop_summary(data, n_io_errors=self.n_io_errors, rt=rt,
                                        reconnects=reconnects)
         metrics["rig"] = {
@@ -489,7 +506,9 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                force: bool = False, csv: bool = False, figures: bool = True,
                realtime: bool = True, faults: tuple = (), max_link_loss_s: float = 1.0,
                progress: Callable[[int, int], None] | None = None,
-               stop: threading.Event | None = None) -> RigRun:
+               stop: threading.Event | None = None, diagnosis: bool = True,
+               reactions: Mapping[str, str] | None = None,
+               on_alarm: Callable[[Any], None] | None = None) -> RigRun:
     """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
 
     A thin front door of :class:`RigLoop`.
@@ -515,6 +534,14 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         Stop safely after this long without a successful read [s].
     stop : threading.Event, optional
         Set it to end the run early (safe state, data kept).
+    diagnosis : bool
+        Run the fault detector of SPEC 20 (default): alarms in metrics.json
+        ``alarms``, its reactions in the loop (docs/diagnosis.md).
+    reactions : mapping, optional
+        ``KIND`` or ``KIND:TARGET`` -> ``alarm`` / ``degrade`` / ``safe``
+        (over :data:`pneumpc.diagnosis.DEFAULT_REACTIONS`).
+    on_alarm : callable, optional
+        Called with each :class:`~pneumpc.diagnosis.Alarm` as it is raised.
 
     Raises
     ------
@@ -525,4 +552,5 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     """
     return RigLoop(cfg, io, out_dir, duration_s=duration_s, force=force, csv=csv,
                    figures=figures, realtime=realtime, faults=faults,
-                   max_link_loss_s=max_link_loss_s, progress=progress, stop=stop).run()
+                   max_link_loss_s=max_link_loss_s, progress=progress, stop=stop,
+                   diagnosis=diagnosis, reactions=reactions, on_alarm=on_alarm).run()

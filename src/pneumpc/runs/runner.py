@@ -28,13 +28,15 @@ from typing import Any, Callable
 
 import pandas as pd
 
+from pneumpc.diagnosis import replay_alarms
+from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.config import ExperimentConfig, config_to_toml
 from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.experiments.metrics import compute_metrics
 from pneumpc.runs.records import RunRecorder, jsonable, prepare_run_dir, write_json, write_run
 
 __all__ = ["run_experiment", "RunOutcome", "simulate_experiment", "write_json", "jsonable",
-           "run_metrics"]
+           "run_metrics", "run_alarms"]
 
 ProgressFn = Callable[[int, int], None]
 
@@ -200,12 +202,15 @@ def run_experiment(
 
 
 def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
-                precharge: dict[str, float] | None = None) -> dict[str, Any]:
+                precharge: dict[str, float] | None = None,
+                alarms: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """The SPEC 7 / 10.3 metrics of a recorded run of ``cfg`` (what metrics.json holds,
     before the status and configuration keys are added).
 
     ``result`` (a ``ClosedLoopResult``) or ``precharge`` supply the VC
-    pre-charge time and energy.
+    pre-charge time and energy. ``alarms`` (SPEC 20): the live fault
+    detector's (the rig loop); None: the detector replayed over the recorded
+    readings and commands (:func:`run_alarms`).
     """
     pre = precharge or {}
     init_t = float(getattr(result, "init_time_s", pre.get("init_time_s", 0.0)) or 0.0)
@@ -225,7 +230,24 @@ def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
     m["long"] = cfg.long
     m["description"] = cfg.description
     m["overrides"] = list(cfg.overrides)
+    if alarms is None:
+        alarms, err = run_alarms(cfg, df)
+        if err:
+            m["alarms_error"] = err
+    m["alarms"] = alarms
     return m
+
+
+def run_alarms(cfg: ExperimentConfig, df: pd.DataFrame) -> tuple[list[dict[str, Any]] | None, str]:
+    """``(alarms, error)``: the fault detector of SPEC 20 replayed over a run's readings and
+    commands (equal to the live detector where it took no degrade or safe reaction, D-DG2);
+    ``(None, why)`` if the packaged thresholds do not cover the circuit."""
+    try:
+        al = replay_alarms(cfg.circuit, {c: df[c].to_numpy() for c in df.columns},
+                           params=cfg.params)
+    except PneumpcConfigError as exc:
+        return None, str(exc)
+    return [a.to_dict() for a in al], ""
 
 
 def _partial_metrics(cfg: ExperimentConfig, df: pd.DataFrame, run_dir: Path, reason: str,

@@ -36,7 +36,7 @@ def fault_free_configs(circuit: str, *, seeds: Iterable[int] = SEEDS, long: bool
                        payload: bool = True) -> list[Any]:
     """The fault-free experiments of ``circuit``: published tests x seeds (with the long test if
     ``long``), the fault campaign's reference experiment x seeds, and the payload runs."""
-    from pneumpc.experiments.comparison import payload_configs
+    from pneumpc.report.comparison import payload_configs
     from pneumpc.experiments.registry import get_experiment
     from pneumpc.rig.campaign import REFERENCE
 
@@ -55,7 +55,7 @@ def fault_free_configs(circuit: str, *, seeds: Iterable[int] = SEEDS, long: bool
 
 
 def _series(cfg: Any) -> dict[str, Any]:
-    from pneumpc.experiments.runner import simulate_experiment
+    from pneumpc.runs.runner import simulate_experiment
 
     res = simulate_experiment(cfg)
     return {k: res.data[k] for k in ("t_s", "y_m", "pa_Pa", "pb_Pa", "pt_Pa", "n_a_rpm",
