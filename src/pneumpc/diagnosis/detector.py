@@ -195,24 +195,25 @@ class FaultDetector:
         self.Ts = float(params.timing.Ts)
         th = self.thresholds
         self._scale = np.array([th.scale[c] for c in CHANNELS], dtype=float)
-        self._h = np.array([th.h[c] for c in CHANNELS], dtype=float)
-        self._spike = np.array([th.spike[c] for c in CHANNELS], dtype=float)
+        self._h = [float(th.h[c]) for c in CHANNELS]
+        self._spike = [float(th.spike[c]) for c in CHANNELS]
         self._flat = [th.flat[c] for c in CHANNELS]
         self._nu = float(th.nu)
+        self._live = [(i, c) for i, c in enumerate(CHANNELS) if self._exists(c)]
         self.reset()
 
     def reset(self) -> None:
         """No history, no alarms."""
         self.gen.reset()
         n = len(CHANNELS)
-        self._gp = np.zeros(n)
-        self._gm = np.zeros(n)
+        self._gp = [0.0] * n
+        self._gm = [0.0] * n
         # per channel and sign: evidence by context since the CUSUM last sat at 0
         self._ctx: list[list[dict[str, float]]] = [[{}, {}] for _ in range(n)]
-        self._last = np.full(n, math.nan)
-        self._same = np.zeros(n, dtype=np.int64)
+        self._last = [math.nan] * n
+        self._same = [0] * n
         self._motor_low = [0.0, 0.0]
-        self._pending = np.zeros(n)        # a jump beyond `spike` awaiting the next sample
+        self._pending = [0.0] * n          # a jump beyond `spike` awaiting the next sample
         self.alarms: list[Alarm] = []
         self._seen: set[tuple[str, str]] = set()
         #: sensors replaced by the model's estimate ("degrade")
@@ -228,13 +229,11 @@ class FaultDetector:
         """Feed the reading of one sample (before its command); the alarms it raised."""
         t = self._k * self.Ts if t_s is None else float(t_s)
         r = self.gen.update(meas)
-        z = r / self._scale
-        self.z = z
+        self.z = r / self._scale
+        z = self.z.tolist()
         new: list[Alarm] = []
         raw = [getattr(meas, c, math.nan) for c in CHANNELS]
-        for i, c in enumerate(CHANNELS):
-            if not self._exists(c):
-                continue
+        for i, c in self._live:
             v = _f(raw[i])
             # missing reading
             if not math.isfinite(v):
@@ -251,7 +250,7 @@ class FaultDetector:
             self._last[i] = v
         for i, c in enumerate(CHANNELS):
             zi = z[i]
-            if not math.isfinite(zi) or c in self.degraded:
+            if zi != zi or c in self.degraded:
                 self._pending[i] = 0.0
                 continue
             if c in ("n_a", "n_b"):
@@ -285,6 +284,9 @@ class FaultDetector:
     def _cusum(self, i: int, c: str, zi: float, t: float) -> list[Alarm]:
         """One step of channel ``i``'s two-sided CUSUM; the alarm it raises, isolated."""
         out: list[Alarm] = []
+        nu = self._nu
+        if self._gp[i] == 0.0 and self._gm[i] == 0.0 and -nu <= zi <= nu:
+            return out                  # the usual fault-free sample: nothing accumulates
         ctx = self._context(c)
         for s, g in ((0, self._gp), (1, self._gm)):
             inc = (zi if s == 0 else -zi) - self._nu

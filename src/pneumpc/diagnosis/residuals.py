@@ -106,15 +106,17 @@ class ResidualGenerator:
     def reset(self) -> None:
         """At rest, every earlier command M1 with the pump off."""
         self._cmd: deque[tuple[int, int]] = deque([(0, 0)] * self._hist, maxlen=self._hist)
-        self._prev: np.ndarray | None = None       # y, pa, pb, pt, n_a, n_b at k-1
-        self._pinv_prev = np.full(3, math.nan)     # lag-inverted pressures at k-1
-        self._rates_prev: np.ndarray | None = None  # model rates at k-1 [5, 2, 3]
+        # per pump: the motor input [RPM] of each command issued, most recent last
+        self._u = [deque([0.0] * self._hist, maxlen=self._hist) for _ in range(2)]
+        self._prev: list | None = None             # y, pa, pb, pt, n_a, n_b at k-1
+        self._pinv_prev = [math.nan] * 3           # lag-inverted pressures at k-1
+        self._rates_prev: list | None = None       # model rates at k-1 [5][2][3]
         self._acc_prev = math.nan                  # model acceleration at k-1
         self._y2 = math.nan                        # y at k-2
         self._n_hist = [deque([0.0] * 4, maxlen=4), deque([0.0] * 4, maxlen=4)]
         self.estimator.reset()
         #: the model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`
-        self.p_est = np.full(3, math.nan)
+        self.p_est = [math.nan, math.nan, math.nan]
         #: per chamber channel, the mode index (0..4) of the candidate chosen at the last update
         self.in_force = {"pa": 0, "pb": 0, "pt": 0}
         #: pa/pb: the residual as a fraction of the exhaust valve's model flow rate [-]
@@ -130,68 +132,82 @@ class ResidualGenerator:
     def update(self, meas: Measurement) -> np.ndarray:
         """Residuals (see :data:`CHANNELS`, raw SI) of the reading at ``t_k``; NaN where a channel
         cannot be judged (no previous reading, a non-finite value, not on this circuit)."""
-        z = np.array([_f(getattr(meas, c, math.nan)) for c in ("y", "pa", "pb", "pt", "n_a", "n_b")])
+        nan = math.nan
+        z = [_f(getattr(meas, c, nan)) for c in ("y", "pa", "pb", "pt", "n_a", "n_b")]
         if self.code == L.DPC:
-            z[3] = math.nan
-        r = np.full(6, math.nan)
+            z[3] = nan
+        r = [nan] * 6
         a = self.lag
-        pinv = (z[1:4] - a * self._prev[1:4]) / (1.0 - a) if self._prev is not None else z[1:4].copy()
+        prev = self._prev
+        if prev is not None:
+            pinv = [(z[1 + i] - a * prev[1 + i]) / (1.0 - a) for i in range(3)]
+        else:
+            pinv = z[1:4]
         rp = self._rates_prev
+        Ts = self.Ts
         if rp is not None:
-            cands = [self._cmd[-1 - j] for j in range(self.d, self.d + self.extra + 1)]
+            cmd = self._cmd
+            cands = [cmd[-1 - j] for j in range(self.d, self.d + self.extra + 1)]
+            same = all(c == cands[0] for c in cands)
+            pprev = self._pinv_prev
             for ci, ch in enumerate(("pa", "pb", "pt")):
-                meas_rate = (pinv[ci] - self._pinv_prev[ci]) / self.Ts
-                if not math.isfinite(meas_rate):
+                meas_rate = (pinv[ci] - pprev[ci]) / Ts
+                if meas_rate != meas_rate or meas_rate in (math.inf, -math.inf):
                     continue
-                best, bm, bs, modes = math.inf, 0, 0, set()
-                for (m, s) in cands:
-                    res = meas_rate - rp[m, s, ci]
-                    modes.add((m, s))
+                best, bm, bs = math.inf, 0, 0
+                for (m, sp) in cands:
+                    res = meas_rate - rp[m][sp][ci]
                     if abs(res) < abs(best):
-                        best, bm, bs = res, m, s
-                if ch == "pt":
+                        best, bm, bs = res, m, sp
+                if ci == 2:
                     self._sp_in_force = bs
                 r[ci] = best
                 self.in_force[ch] = bm
-                self.unambiguous[ch] = len(modes) == 1
-                if ch in CHAMBER_MODES:
-                    hold = rp[0, 0, ci]
-                    exh = rp[CHAMBER_MODES[ch][1], 0, ci]
-                    self.exhaust_fraction[ch] = best / (exh - hold) if exh != hold else math.nan
+                self.unambiguous[ch] = same
+                if ci < 2:
+                    hold = rp[0][0][ci]
+                    exh = rp[CHAMBER_MODES[ch][1]][0][ci]
+                    self.exhaust_fraction[ch] = best / (exh - hold) if exh != hold else nan
         # motors: one-step ARX with the applied inputs (SPEC 2.6)
-        for p, (ca, cb, delay, sp_rpm) in enumerate(self.arx):
+        for p in range(2 if self.code == L.DPC else 1):
+            ca, cb, delay, _ = self.arx[p]
             n = z[4 + p]
-            ch = 3 + p
-            if (self.code == L.VC and p == 1) or not math.isfinite(n):
+            if n != n or self.k < len(ca):
                 continue
-            if self.k >= len(ca):
-                nh = self._n_hist[p]
-                auto = sum(ca[i] * nh[i] for i in range(len(ca)))
-                best, pred = math.inf, math.nan
-                for s in range(-1, 2):
-                    acc = auto
-                    for j in range(len(cb)):
-                        # u[k - delay - j] = setpoint x (pump on in the command issued d + s before)
-                        idx = delay + j + self.d + s
-                        if idx < 1:
-                            idx = 1
-                        acc += cb[j] * sp_rpm * self._pump_on(p, self._cmd[-idx])
-                    res = n - acc
-                    if abs(res) < abs(best):
-                        best, pred = res, acc
-                r[ch] = best
-                self._n_pred[p] = pred
+            nh = self._n_hist[p]
+            u = self._u[p]
+            auto = 0.0
+            for i in range(len(ca)):
+                auto += ca[i] * nh[i]
+            best, pred = math.inf, nan
+            base = delay + self.d
+            for sh in (-1, 0, 1):
+                acc = auto
+                for j in range(len(cb)):
+                    # u[k - delay - j]: the input of the command issued d + sh samples before it
+                    idx = base + j + sh
+                    acc += cb[j] * u[-(idx if idx > 1 else 1)]
+                res = n - acc
+                if abs(res) < abs(best):
+                    best, pred = res, acc
+            r[3 + p] = best
+            self._n_pred[p] = pred
         # position: second difference against the model's acceleration at k-1
         y = z[0]
-        if self._prev is not None and math.isfinite(y) and math.isfinite(self._prev[0]) \
-                and math.isfinite(self._y2) and math.isfinite(self._acc_prev):
-            r[5] = (y - 2.0 * self._prev[0] + self._y2) / (self.Ts * self.Ts) - self._acc_prev
+        if prev is not None:
+            v = (y - 2.0 * prev[0] + self._y2) / (Ts * Ts) - self._acc_prev
+            if v == v:
+                r[5] = v
         self._advance(z, pinv)
-        return r
+        return np.array(r)
 
     def commanded(self, mode: int, pump_on: bool) -> None:
         """Record the command applied at ``t_k`` (call after :meth:`update`)."""
-        self._cmd.append((int(mode) - 1, 1 if (pump_on and self.code == L.VC) else 0))
+        m = int(mode) - 1
+        sp = 1 if (pump_on and self.code == L.VC) else 0
+        self._cmd.append((m, sp))
+        for p in range(2):
+            self._u[p].append(self.arx[p][3] * self._pump_on(p, (m, sp)))
         self.k += 1
 
     def skip(self, mode: int = 1, pump_on: bool = False) -> None:
@@ -226,42 +242,50 @@ class ResidualGenerator:
             return float(s) if p == 0 else 0.0
         return float(L.MODE_TABLE[m, L.T_PUMPA if p == 0 else L.T_PUMPB])
 
-    def _advance(self, z: np.ndarray, pinv: np.ndarray) -> None:
+    def _advance(self, z: list, pinv: list) -> None:
         """Evaluate the model at this sample's state for the next update."""
         y_raw = z[0]
         est = self.estimator
+        Ts = self.Ts
         # model estimate of the pressures: integrate with the rates of the command in force,
         # restart from the reading whenever the reading is trusted
-        m_now, s_now = self._cmd[-1 - self.d] if self.d < len(self._cmd) else (0, 0)
-        if self._rates_prev is not None:
-            self.p_est = self.p_est + self.Ts * self._rates_prev[m_now, s_now]
+        pe = self.p_est
+        rp = self._rates_prev
+        if rp is not None:
+            m_now, s_now = self._cmd[-1 - self.d] if self.d < len(self._cmd) else (0, 0)
+            rr = rp[m_now][s_now]
+            pe = [pe[i] + Ts * rr[i] for i in range(3)]
+        else:
+            pe = list(pe)
+        tr = self._trusted
         for ci, ch in enumerate(("pa", "pb", "pt")):
-            if math.isfinite(pinv[ci]) and self._trusted[ch]:
-                self.p_est[ci] = pinv[ci]
-        if math.isfinite(y_raw):
+            if pinv[ci] == pinv[ci] and tr[ch]:
+                pe[ci] = pinv[ci]
+        self.p_est = pe
+        if y_raw == y_raw:
             y = est.clamp(y_raw)
             v = est.velocity(y)
             est.accept(y)
         else:
             est.reject(y_raw)
             y, v = math.nan, 0.0
-        pa, pb = self.p_est[0], self.p_est[1]
-        pt = self.p_est[2] if self.code == L.VC else 0.0
-        na = z[4] if math.isfinite(z[4]) else 0.0
-        nb = z[5] if math.isfinite(z[5]) else 0.0
-        if math.isfinite(pa) and math.isfinite(pb) and math.isfinite(y) and math.isfinite(pt):
+        pa, pb = pe[0], pe[1]
+        pt = pe[2] if self.code == L.VC else 0.0
+        na = z[4] if z[4] == z[4] else 0.0
+        nb = z[5] if z[5] == z[5] else 0.0
+        if pa == pa and pb == pb and y == y and pt == pt:
             model_rates(pa, pb, pt, y, v, na, nb, self.code, self.mp, L.MODE_TABLE, self._rates)
-            self._rates_prev = self._rates.copy()
+            self._rates_prev = self._rates.tolist()
             self._acc_prev = float(model_acceleration(pa, pb, y, v, self.mp))
         else:
             self._rates_prev = None
             self._acc_prev = math.nan
         self._y2 = self._prev[0] if self._prev is not None else math.nan
         self._prev = z
-        self._pinv_prev = pinv.copy()
+        self._pinv_prev = list(pinv)
         for p in range(2):
-            if math.isfinite(z[4 + p]):
-                self._n_hist[p].appendleft(float(z[4 + p]))
+            if z[4 + p] == z[4 + p]:
+                self._n_hist[p].appendleft(z[4 + p])
 
 
 def _f(v: object) -> float:
