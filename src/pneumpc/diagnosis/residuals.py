@@ -12,7 +12,7 @@ channel     residual                                                unit
 ``pa``      measured minus model rate of chamber A pressure         [Pa/s]
 ``pb``      same, chamber B                                         [Pa/s]
 ``pt``      same, tank (VC; NaN on DPC)                             [Pa/s]
-``n_a``     measured minus one-step ARX prediction of motor A       [RPM]
+``n_a``     measured minus the ARX observer's prediction, motor A    [RPM]
 ``n_b``     same, motor B (DPC; NaN on VC)                          [RPM]
 ``y``       second difference of y / Ts^2 minus model acceleration  [m/s^2]
 ==========  ======================================================  ==========
@@ -80,15 +80,21 @@ class ResidualGenerator:
         ``d .. d + extra_delay`` samples before are all candidates).
     stick_velocity : float
         Breakaway friction rule's stick velocity [m/s] (the plant's rule).
+    speed_gain : float
+        Motor-speed observer gain [-]: each observer's estimate moves this far
+        towards the reading per sample (1: the one-step ARX; smaller: a motor
+        that does not follow its input, a failed pump, shows as a growing
+        residual instead of one ARX step's worth).
     """
 
     def __init__(self, circuit: str, params: Any, *, d: int | None = None, extra_delay: int = 2,
-                 stick_velocity: float = 1e-3) -> None:
+                 stick_velocity: float = 1e-3, speed_gain: float = 0.02) -> None:
         self.circuit = circuit
         self.code = L.VC if circuit == "VC" else L.DPC
         self.params = params
         self.d = int(params.timing.delay if d is None else d)
         self.extra = int(extra_delay)
+        self.speed_gain = float(speed_gain)
         self.Ts = float(params.timing.Ts)
         self.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
         tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
@@ -113,7 +119,7 @@ class ResidualGenerator:
         self._rates_prev: list | None = None       # model rates at k-1 [5][2][3]
         self._acc_prev = math.nan                  # model acceleration at k-1
         self._y2 = math.nan                        # y at k-2
-        self._n_hist = [deque([0.0] * 4, maxlen=4), deque([0.0] * 4, maxlen=4)]
+        self._n_obs = [[deque([0.0] * 4, maxlen=4) for _ in range(3)] for _ in range(2)]
         self.estimator.reset()
         #: the model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`
         self.p_est = [math.nan, math.nan, math.nan]
@@ -174,20 +180,23 @@ class ResidualGenerator:
             n = z[4 + p]
             if n != n or self.k < len(ca):
                 continue
-            nh = self._n_hist[p]
             u = self._u[p]
-            auto = 0.0
-            for i in range(len(ca)):
-                auto += ca[i] * nh[i]
             best, pred = math.inf, nan
             base = delay + self.d
-            for sh in (-1, 0, 1):
-                acc = auto
+            g = self.speed_gain
+            for q, sh in enumerate((-1, 0, 1)):
+                # an observer per input alignment: the ARX run on its own past estimates,
+                # pulled towards the reading by `speed_gain` (1 would be the one-step ARX)
+                nh = self._n_obs[p][q]
+                acc = 0.0
+                for i in range(len(ca)):
+                    acc += ca[i] * nh[i]
                 for j in range(len(cb)):
                     # u[k - delay - j]: the input of the command issued d + sh samples before it
                     idx = base + j + sh
                     acc += cb[j] * u[-(idx if idx > 1 else 1)]
                 res = n - acc
+                nh.appendleft(acc + g * res)
                 if abs(res) < abs(best):
                     best, pred = res, acc
             r[3 + p] = best
@@ -283,9 +292,6 @@ class ResidualGenerator:
         self._y2 = self._prev[0] if self._prev is not None else math.nan
         self._prev = z
         self._pinv_prev = list(pinv)
-        for p in range(2):
-            if z[4 + p] == z[4 + p]:
-                self._n_hist[p].appendleft(z[4 + p])
 
 
 def _f(v: object) -> float:
