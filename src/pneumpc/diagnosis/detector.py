@@ -32,7 +32,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pneumpc.diagnosis.residuals import CHANNELS, ResidualGenerator
+from pneumpc.diagnosis.residuals import CHANNELS, ResidualGenerator, _meas_rows, replay_residuals
 from pneumpc.diagnosis.thresholds import Thresholds, load_thresholds
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.signals import Measurement
@@ -375,33 +375,6 @@ def _f(v: object) -> float:
     except (TypeError, ValueError):
         return math.nan
     return x
-
-
-def _meas_rows(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-    g = lambda k: np.asarray(series[k], dtype=float) if k in series else None  # noqa: E731
-    y, pa, pb = g("y_m"), g("pa_Pa"), g("pb_Pa")
-    n = y.size
-    nan = np.full(n, math.nan)
-    pt = g("pt_Pa") if "pt_Pa" in series else nan
-    na = g("n_a_rpm") if "n_a_rpm" in series else nan
-    nb = g("n_b_rpm") if "n_b_rpm" in series else nan
-    mode = np.asarray(series["mode"], dtype=np.int64)
-    pump = np.asarray(series["pump_on"], dtype=np.int64) if "pump_on" in series else np.zeros(n, int)
-    return y, pa, pb, pt, na, nb, mode, pump
-
-
-def replay_residuals(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
-                     d: int | None = None) -> np.ndarray:
-    """The raw residuals (``n x 6``, :data:`CHANNELS`) of a recorded run, sample by sample as
-    on the rig (the recorded reading, then the recorded command)."""
-    gen = ResidualGenerator(circuit, params, d=d)
-    y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
-    out = np.empty((y.size, len(CHANNELS)))
-    for k in range(y.size):
-        m = Measurement(k * gen.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
-        out[k] = gen.update(m)
-        gen.commanded(int(mode[k]), bool(pump[k]))
-    return out
 
 
 def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,

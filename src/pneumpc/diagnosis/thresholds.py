@@ -36,7 +36,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from pneumpc.diagnosis.residuals import CHANNELS
+from pneumpc.diagnosis.residuals import CHANNELS, replay_residuals
 from pneumpc.errors import PneumpcConfigError
 
 __all__ = ["Thresholds", "load_thresholds", "calibrate", "THRESHOLDS_FILE", "NU", "MARGIN"]
@@ -167,8 +167,6 @@ def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, param
     source : str
         Recorded with the numbers (what was run).
     """
-    from pneumpc.diagnosis.detector import replay_residuals
-
     series = list(series)
     res = [replay_residuals(circuit, s, params=params, d=d) for s in series]
     if not res:
