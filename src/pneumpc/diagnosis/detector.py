@@ -53,6 +53,7 @@ DEFAULT_REACTIONS: dict[str, str] = {
     "unexplained": "alarm",
 }
 _PRESSURES = ("pa", "pb", "pt")
+_IY = CHANNELS.index("y")
 _CHAMBER = {"pa": ("CV1", "EV1", "A"), "pb": ("CV2", "EV2", "B")}
 #: a chamber loss below this fraction of its exhaust valve's flow is a seal leak, not the valve
 LEAK_FRACTION = 0.35
@@ -200,6 +201,7 @@ class FaultDetector:
         self._flat = [th.flat[c] for c in CHANNELS]
         self._nu = float(th.nu)
         self._live = [(i, c) for i, c in enumerate(CHANNELS) if self._exists(c)]
+        self._order = [(_IY, "y")] + [(i, c) for i, c in enumerate(CHANNELS) if c != "y"]
         self.reset()
 
     def reset(self) -> None:
@@ -214,6 +216,7 @@ class FaultDetector:
         self._same = [0] * n
         self._motor_low = [0.0, 0.0]
         self._pending = [0.0] * n          # a jump beyond `spike` awaiting the next sample
+        self._quiet = 0                    # samples left without judging the pressures
         self.alarms: list[Alarm] = []
         self._seen: set[tuple[str, str]] = set()
         #: sensors replaced by the model's estimate ("degrade")
@@ -248,8 +251,17 @@ class FaultDetector:
                 if self._same[i] + 1 > lim and c not in self.degraded:
                     new += self._raise(t, "stuck", c, c, float(self._same[i] + 1), "flat")
             self._last[i] = v
-        for i, c in enumerate(CHANNELS):
+        # the position first: a jump of the position reading also corrupts the pressure
+        # residuals (the model's chamber volumes and velocity come from it), so while one is
+        # pending the pressures are not judged (this sample and the next two)
+        iy = _IY
+        zy = z[iy]
+        if zy == zy and abs(zy) > 0.5 * self._spike[iy]:
+            self._quiet = 3
+        for i, c in self._order:
             zi = z[i]
+            if c in _PRESSURES and self._quiet > 0:
+                continue
             if zi != zi or c in self.degraded:
                 self._pending[i] = 0.0
                 continue
@@ -274,6 +286,8 @@ class FaultDetector:
                     self._pending[i] = 0.0
             for zv in feed:
                 new += self._cusum(i, c, zv, t)
+        if self._quiet > 0:
+            self._quiet -= 1
         self._k += 1
         return new
 

@@ -120,6 +120,8 @@ class ResidualGenerator:
         self._acc_prev = math.nan                  # model acceleration at k-1
         self._y2 = math.nan                        # y at k-2
         self._n_obs = [[deque([0.0] * 4, maxlen=4) for _ in range(3)] for _ in range(2)]
+        self._n_init = [False, False]
+        self._same_prev = False
         self.estimator.reset()
         #: the model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`
         self.p_est = [math.nan, math.nan, math.nan]
@@ -156,6 +158,7 @@ class ResidualGenerator:
             cands = [cmd[-1 - j] for j in range(self.d, self.d + self.extra + 1)]
             same = all(c == cands[0] for c in cands)
             pprev = self._pinv_prev
+            same_now = same
             for ci, ch in enumerate(("pa", "pb", "pt")):
                 meas_rate = (pinv[ci] - pprev[ci]) / Ts
                 if meas_rate != meas_rate or meas_rate in (math.inf, -math.inf):
@@ -167,18 +170,30 @@ class ResidualGenerator:
                         best, bm, bs = res, m, sp
                 if ci == 2:
                     self._sp_in_force = bs
-                r[ci] = best
+                # a switch among the candidates now or one sample ago: the filter and the unknown
+                # latency make this sample's rate unreliable -- not judged (NaN)
+                r[ci] = best if (same and self._same_prev) else nan
                 self.in_force[ch] = bm
                 self.unambiguous[ch] = same
                 if ci < 2:
                     hold = rp[0][0][ci]
                     exh = rp[CHAMBER_MODES[ch][1]][0][ci]
                     self.exhaust_fraction[ch] = best / (exh - hold) if exh != hold else nan
-        # motors: one-step ARX with the applied inputs (SPEC 2.6)
+            self._same_prev = same_now
+        else:
+            self._same_prev = False
+        # motors: the ARX observers with the applied inputs (SPEC 2.6)
         for p in range(2 if self.code == L.DPC else 1):
             ca, cb, delay, _ = self.arx[p]
             n = z[4 + p]
-            if n != n or self.k < len(ca):
+            if n != n:
+                continue
+            if not self._n_init[p]:
+                # the first reading starts every observer (VC: the motor may still run after
+                # the pre-charge)
+                for q in range(3):
+                    self._n_obs[p][q].extend([n] * 4)
+                self._n_init[p] = True
                 continue
             u = self._u[p]
             best, pred = math.inf, nan

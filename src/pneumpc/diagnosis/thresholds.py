@@ -15,8 +15,8 @@ docs/diagnosis.md) -- never by hand. A block holds, per residual channel
     the single-sample threshold on ``|z|``: ``margin`` x the largest fault-free
     ``|z|`` (at least ``spike_min``) [-];
 ``flat``
-    the longest run of bit-identical readings seen, plus ``flat_extra``
-    [samples] (pressures and motor speeds only: a noisy sensor never
+    the longest run of bit-identical readings seen, plus ``flat_extra``,
+    at least ``FLAT_MIN`` = 6 [samples] (pressures and motor speeds only: a noisy sensor never
     repeats itself for long; ``null`` = no flat-line test on that channel);
 
 and the design figures: ``samples`` (fault-free samples calibrated on),
@@ -49,6 +49,9 @@ MARGIN = 1.5
 H_MIN = 4.0
 SPIKE_MIN = 8.0
 FLAT_EXTRA = 2
+#: the flat-line limit is never below this [samples]: a Modbus reading quantised to 1 Pa repeats
+#: by chance (~0.3 % per sample at 100 Pa noise), and a reading may be read twice in one period
+FLAT_MIN = 6
 
 
 @dataclass(frozen=True)
@@ -202,7 +205,7 @@ def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, param
             continue
         longest = max(_runs(np.asarray(s[cols[c]], float)) for s in series)
         # a sensor without noise repeats itself at rest: no flat-line test then
-        flat[c] = int(longest + flat_extra) if longest <= 5 else None
+        flat[c] = int(max(longest + flat_extra, FLAT_MIN)) if longest <= 5 else None
     Ts = float(params.timing.Ts)
     hours = n * Ts / 3600.0
     return Thresholds(circuit=circuit, scale=scale, h=h, spike=spike, flat=flat, nu=nu,
