@@ -7,7 +7,8 @@ from pneumpc.diagnosis.detector import (
     replay_residuals, score_detection,
 )
 from pneumpc.diagnosis.residuals import CHANNELS, UNITS, ResidualGenerator
-from pneumpc.diagnosis.thresholds import Thresholds, calibrate, load_thresholds
+from pneumpc.diagnosis.calibration import calibrate
+from pneumpc.diagnosis.thresholds import Thresholds, load_thresholds
 
 __all__ = ["ACTIONS", "DEFAULT_REACTIONS", "Alarm", "FaultDetector", "isolate", "parse_reactions",
            "replay_alarms", "replay_residuals", "score_detection", "CHANNELS", "UNITS", "ResidualGenerator",

@@ -217,6 +217,7 @@ class FaultDetector:
         self._motor_low = [0.0, 0.0]
         self._pending = [0.0] * n          # a jump beyond `spike` awaiting the next sample
         self._quiet = 0                    # samples left without judging the pressures
+        self._gmax = [0.0] * n             # the largest CUSUM statistic so far (calibration)
         self.alarms: list[Alarm] = []
         self._seen: set[tuple[str, str]] = set()
         #: sensors replaced by the model's estimate ("degrade")
@@ -310,6 +311,8 @@ class FaultDetector:
                 ev.clear()
             elif inc > 0:
                 ev[ctx] = ev.get(ctx, 0.0) + inc
+            if g[i] > self._gmax[i]:
+                self._gmax[i] = g[i]
             if g[i] > self._h[i]:
                 context = max(ev, key=ev.get) if ev else ctx
                 kind, target = self._isolate(c, 1 if s == 0 else -1, context)
@@ -335,6 +338,11 @@ class FaultDetector:
                 vals[c] = self.gen.speed_estimate(c)
         return Measurement(meas.t, vals["y"], vals["pa"], vals["pb"], vals["pt"], vals["n_a"],
                            vals["n_b"])
+
+    @property
+    def g_max(self) -> dict[str, float]:
+        """The largest CUSUM statistic each channel reached since :meth:`reset` [-]."""
+        return dict(zip(CHANNELS, self._gmax))
 
     @property
     def alarm_dicts(self) -> list[dict[str, Any]]:

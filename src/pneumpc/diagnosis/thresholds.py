@@ -1,7 +1,7 @@
 """Decision-test thresholds set from fault-free runs (SPEC 20).
 
 The numbers live in ``thresholds.json`` beside this module, one block per
-circuit, written by :func:`calibrate` (``pneumpc rig calibrate-detector``,
+circuit, written by :func:`pneumpc.diagnosis.calibration.calibrate` (``pneumpc rig calibrate-detector``,
 docs/diagnosis.md) -- never by hand. A block holds, per residual channel
 (:data:`pneumpc.diagnosis.residuals.CHANNELS`):
 
@@ -32,14 +32,15 @@ import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
-from pneumpc.diagnosis.residuals import CHANNELS, replay_residuals
+from pneumpc.diagnosis.residuals import CHANNELS
 from pneumpc.errors import PneumpcConfigError
 
-__all__ = ["Thresholds", "load_thresholds", "calibrate", "THRESHOLDS_FILE", "NU", "MARGIN"]
+__all__ = ["Thresholds", "load_thresholds", "THRESHOLDS_FILE", "NU", "MARGIN", "H_MIN", "SPIKE_MIN",
+           "FLAT_EXTRA", "FLAT_MIN"]
 
 THRESHOLDS_FILE = "thresholds.json"
 #: CUSUM drift: only |z| above this accumulates [-] (z = 1 is the fault-free 99th percentile)
@@ -132,82 +133,3 @@ def load_thresholds(circuit: str, path: str | Path | None = None) -> Thresholds:
             f"{where} has no thresholds for {circuit!r}; write them with "
             f"`pneumpc rig calibrate-detector --circuit {circuit}`")
     return Thresholds.from_dict(doc[circuit])
-
-
-def _runs(z: np.ndarray) -> int:
-    """Longest run of bit-identical consecutive finite values (1 = no repeat)."""
-    best = cur = 1 if z.size else 0
-    for i in range(1, z.size):
-        if z[i] == z[i - 1] and math.isfinite(z[i]):
-            cur += 1
-            best = max(best, cur)
-        else:
-            cur = 1
-    return best
-
-
-def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, params: Any,
-              d: int | None = None, source: str = "", margin: float = MARGIN, nu: float = NU,
-              h_min: float = H_MIN, spike_min: float = SPIKE_MIN,
-              flat_extra: int = FLAT_EXTRA) -> Thresholds:
-    """Thresholds from fault-free time series (columns of ``pneumpc run``: ``y_m``, ``pa_Pa``,
-    ``pb_Pa``, ``pt_Pa``, ``n_a_rpm``, ``n_b_rpm``, ``mode``, ``pump_on``).
-
-    Two passes: the residuals of every run give each channel's ``scale``;
-    then the CUSUM statistics of the normalised residuals (drift ``nu``) give
-    ``h`` and ``spike``, each ``margin`` times the largest one seen.
-
-    Parameters
-    ----------
-    circuit : str
-        "DPC" or "VC".
-    series : iterable of mappings
-        Fault-free runs (their tracking samples).
-    params : SystemParams
-        The controller's model (as the detector on the rig will use).
-    d : int, optional
-        Actuation delay [samples] (``params.timing.delay``).
-    source : str
-        Recorded with the numbers (what was run).
-    """
-    series = list(series)
-    res = [replay_residuals(circuit, s, params=params, d=d) for s in series]
-    if not res:
-        raise PneumpcConfigError("calibrate: no fault-free run given")
-    allr = np.concatenate(res, axis=0)
-    n = int(allr.shape[0])
-    scale, h, spike, flat = {}, {}, {}, {}
-    for i, c in enumerate(CHANNELS):
-        col = np.abs(allr[:, i])
-        col = col[np.isfinite(col)]
-        scale[c] = float(np.percentile(col, 99)) if col.size else math.nan
-        if not (scale[c] > 0):
-            scale[c] = 1.0 if col.size == 0 else float(max(np.max(col), 1e-12))
-    for i, c in enumerate(CHANNELS):
-        gmax, zmax = 0.0, 0.0
-        for r in res:
-            z = r[:, i] / scale[c]
-            gp = gm = 0.0
-            for v in z:
-                if not math.isfinite(v):
-                    gp = gm = 0.0
-                    continue
-                gp = max(0.0, gp + v - nu)
-                gm = max(0.0, gm - v - nu)
-                gmax = max(gmax, gp, gm)
-                zmax = max(zmax, abs(v))
-        h[c] = float(max(h_min, margin * gmax))
-        spike[c] = float(max(spike_min, margin * zmax))
-    cols = {"pa": "pa_Pa", "pb": "pb_Pa", "pt": "pt_Pa", "n_a": "n_a_rpm", "n_b": "n_b_rpm"}
-    for c in CHANNELS:
-        if c == "y" or (circuit == "DPC" and c == "pt") or (circuit == "VC" and c == "n_b"):
-            flat[c] = None
-            continue
-        longest = max(_runs(np.asarray(s[cols[c]], float)) for s in series)
-        # a sensor without noise repeats itself at rest: no flat-line test then
-        flat[c] = int(max(longest + flat_extra, FLAT_MIN)) if longest <= 5 else None
-    Ts = float(params.timing.Ts)
-    hours = n * Ts / 3600.0
-    return Thresholds(circuit=circuit, scale=scale, h=h, spike=spike, flat=flat, nu=nu,
-                      samples=n, runs=len(res), false_alarm_bound_per_hour=3.0 / hours,
-                      source=source)
