@@ -8,7 +8,9 @@ of a simulated fault-free run of the campaign's reference experiment
 (``update`` -> ``substitute`` -> ``commanded``), and times each sample with
 ``perf_counter``. Prints one JSON document: median, p99 and max per sample
 [ms], the target and whether it is met, and the machine's load average
-(the machine is shared: say what load the figures were measured under).
+(the machine is shared: say what load the figures were measured under), and
+the same figures in thread CPU time, which the OS's other processes do not
+inflate.
 The compile (numba, cached) happens before timing.
 """
 
@@ -52,7 +54,7 @@ def main() -> None:
         det.update(meas[k])
         det.commanded(modes[k], pumps[k])
     load0 = os.getloadavg()
-    times = []
+    times, cpu = [], []
     for _ in range(args.repeats):
         det.reset()
         for i in range(args.samples):
@@ -60,18 +62,26 @@ def main() -> None:
             if k == 0 and i:
                 det.reset()
             t0 = time.perf_counter()
+            c0 = time.thread_time_ns()
             det.update(meas[k])
             det.substitute(meas[k])
             det.commanded(modes[k], pumps[k])
+            cpu.append((time.thread_time_ns() - c0) * 1e-6)
             times.append(time.perf_counter() - t0)
     ms = np.asarray(times) * 1e3
+    cms = np.asarray(cpu)
     doc = {
         "benchmark": "fault detector per sample (update + substitute + commanded)",
         "circuit": args.circuit, "experiment": cfg.name, "samples_timed": int(ms.size),
         "per_sample_ms": {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
                           "max": float(np.max(ms)), "mean": float(np.mean(ms))},
+        # CPU time of the thread: what the detector costs, without the time the OS gave other
+        # processes in between (on a shared machine the wall-clock p99 is the scheduler's)
+        "per_sample_cpu_ms": {"median": float(np.median(cms)), "p99": float(np.percentile(cms, 99)),
+                              "max": float(np.max(cms)), "mean": float(np.mean(cms))},
         "target_ms": 0.1, "target_met_median": bool(np.median(ms) <= 0.1),
-        "target_met_p99": bool(np.percentile(ms, 99) <= 0.1),
+        "target_met_p99_wall": bool(np.percentile(ms, 99) <= 0.1),
+        "target_met_p99_cpu": bool(np.percentile(cms, 99) <= 0.1),
         "alarms_on_the_fault_free_run": len(det.alarms),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                     "processor": platform.processor() or platform.machine(),

@@ -262,6 +262,7 @@ def test_latency_is_found_in_a_log_one_sample_late():
 def test_a_fit_that_is_not_better_than_its_start_warns():
     """At the truth already (nothing to gain), with a latency forced wrong: a warning, not silence."""
     quiet = _log("PTest5-Nm5", NOISE_OFF)
+    m0 = get_experiment("PTest1").params.geometry.M       # the fit starts at the default
     fit = fit_twin(quiet, "DPC", "params.geometry.M", latency=3, max_nfev=5,
-                   bounds={"params.geometry.M": (0.99, 1.01)})
+                   bounds={"params.geometry.M": (0.99 * m0, 1.01 * m0)})
     assert fit.warnings and "not better than the start" in fit.warnings[0]

@@ -34,8 +34,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from pneumpc.diagnosis.residuals import CHANNELS
 from pneumpc.errors import PneumpcConfigError
 

@@ -553,8 +553,10 @@ def fit_twin(
         if not cands:
             raise PneumpcInputError(f"latency_range {latency_range!r} needs integers >= 0")
         costs = scan(x0, cands)
-        best = min(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
-        lat.update(method="replay cost over params.timing.d_hw at the start values",
+        ranked = sorted(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
+        best = ranked[0]
+        lat.update(method="replay cost over params.timing.d_hw at the start values; the two "
+                          "best fitted when close",
                    cost_start={str(k): v for k, v in costs.items()})
         with_dhw(best)
     elif latency == "config":
@@ -573,6 +575,19 @@ def fit_twin(
                              diff_step=1e-2, x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
 
     sol = solve()
+    if latency == "estimate" and len(ranked) > 1 and costs[ranked[1]] < 3.0 * costs[best]:
+        # the start values may be far enough off to prefer a wrong delay: fit the runner-up
+        # too and keep the better fit
+        keep_sol, keep_best = sol, best
+        with_dhw(ranked[1])
+        sol2 = solve()
+        if 2.0 * float(sol2.cost) < 2.0 * float(keep_sol.cost):
+            sol, best = sol2, ranked[1]
+        else:
+            sol, best = keep_sol, keep_best
+            with_dhw(best)
+        lat["fitted_cost"] = {str(keep_best): 2.0 * float(keep_sol.cost),
+                              str(ranked[1]): 2.0 * float(sol2.cost)}
     if latency == "estimate":
         # the latency again at the fitted values: a neighbour that fits better is refitted once
         xf = np.clip(sol.x * typ, lo, hi)
