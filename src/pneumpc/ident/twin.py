@@ -555,8 +555,8 @@ def fit_twin(
         costs = scan(x0, cands)
         ranked = sorted(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
         best = ranked[0]
-        lat.update(method="replay cost over params.timing.d_hw at the start values; the two "
-                          "best fitted when close",
+        lat.update(method="replay cost over params.timing.d_hw at the start values; short fits "
+                          "at the three best; the full fit at the best of those",
                    cost_start={str(k): v for k, v in costs.items()})
         with_dhw(best)
     elif latency == "config":
@@ -570,24 +570,24 @@ def fit_twin(
         lat.update(method="given")
         with_dhw(best)
 
-    def solve() -> Any:
-        return least_squares(resid, x0 / typ, bounds=(lo / typ, hi / typ), method="trf",
-                             diff_step=1e-2, x_scale=1.0, max_nfev=max_nfev or 100 * (len(ks) + 1))
+    def solve(z0: np.ndarray, nfev: int | None = None) -> Any:
+        return least_squares(resid, z0, bounds=(lo / typ, hi / typ), method="trf",
+                             diff_step=1e-2, x_scale=1.0,
+                             max_nfev=nfev or max_nfev or 100 * (len(ks) + 1))
 
-    sol = solve()
-    if latency == "estimate" and len(ranked) > 1 and costs[ranked[1]] < 3.0 * costs[best]:
-        # the start values may be far enough off to prefer a wrong delay: fit the runner-up
-        # too and keep the better fit
-        keep_sol, keep_best = sol, best
-        with_dhw(ranked[1])
-        sol2 = solve()
-        if 2.0 * float(sol2.cost) < 2.0 * float(keep_sol.cost):
-            sol, best = sol2, ranked[1]
-        else:
-            sol, best = keep_sol, keep_best
-            with_dhw(best)
-        lat["fitted_cost"] = {str(keep_best): 2.0 * float(keep_sol.cost),
-                              str(ranked[1]): 2.0 * float(sol2.cost)}
+    z_start = x0 / typ
+    if latency == "estimate" and len(ranked) > 1:
+        # the start values may be far enough off to prefer a wrong delay: a short fit at each of
+        # the three best delays, the full fit from the best of them
+        short = {}
+        for dh in ranked[:3]:
+            with_dhw(dh)
+            short[dh] = solve(x0 / typ, 10 * (len(ks) + 1))
+        best = min(short, key=lambda k: (float(short[k].cost), abs(k - d_hw0)))
+        lat["short_fit_cost"] = {str(k): 2.0 * float(v.cost) for k, v in short.items()}
+        with_dhw(best)
+        z_start = short[best].x
+    sol = solve(z_start)
     if latency == "estimate":
         # the latency again at the fitted values: a neighbour that fits better is refitted once
         xf = np.clip(sol.x * typ, lo, hi)
@@ -598,7 +598,7 @@ def fit_twin(
         if nb != best:
             best = nb
             with_dhw(best)
-            sol = solve()
+            sol = solve(sol.x)
         lat["cost_fit"] = {str(k): v for k, v in sorted(costs_fit.items())}
     Ts = float(log["Ts"])
     d_sw = int(base.params.timing.d_sw)
