@@ -257,11 +257,12 @@ class FaultDetector:
         # pending the pressures are not judged (this sample and the next two)
         iy = _IY
         zy = z[iy]
-        if zy == zy and abs(zy) > 0.5 * self._spike[iy]:
+        if zy == zy and abs(zy) > self._spike[iy]:
             self._quiet = 3
         for i, c in self._order:
             zi = z[i]
             if c in _PRESSURES and self._quiet > 0:
+                self._pending[i] = 0.0
                 continue
             if zi != zi or c in self.degraded:
                 self._pending[i] = 0.0
@@ -269,13 +270,14 @@ class FaultDetector:
             if c in ("n_a", "n_b"):
                 p = 0 if c == "n_a" else 1
                 self._motor_low[p] = 0.9 * self._motor_low[p] + 0.1 * min(zi, 0.0)
-            # spike: a jump beyond `spike` answered by one of the other sign at the next sample
-            # (a reading that jumped and came back, or a step: the model's rates never do that);
-            # a jump that is not answered goes to the CUSUM one sample late
+            # spike: a jump beyond `spike` answered by one of the other sign, also beyond it, at
+            # the next sample (a reading that jumped and came back, or stepped: the calibration
+            # sets `spike` above every such pair of the fault-free runs); a jump that is not
+            # answered goes to the CUSUM one sample late
             feed = [zi]
             if c not in ("n_a", "n_b"):
                 pend = self._pending[i]
-                if pend != 0.0 and zi * pend < 0.0 and abs(zi) > 0.5 * self._spike[i]:
+                if pend != 0.0 and zi * pend < 0.0 and abs(zi) > self._spike[i]:
                     self._pending[i] = 0.0
                     new += self._raise(t, "spike", c, c, float(abs(pend)), "spike")
                     continue

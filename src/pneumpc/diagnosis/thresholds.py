@@ -12,8 +12,9 @@ docs/diagnosis.md) -- never by hand. A block holds, per residual channel
     the CUSUM threshold: ``margin`` x the largest CUSUM statistic any
     fault-free run reached (at least ``h_min``) [-];
 ``spike``
-    the single-sample threshold on ``|z|``: ``margin`` x the largest fault-free
-    ``|z|`` (at least ``spike_min``) [-];
+    the spike test's threshold: a jump beyond it answered at the next sample
+    by one of the other sign beyond it; ``margin`` x the largest such pair in
+    the fault-free runs (the smaller of the two, at least ``spike_min`` = 3) [-];
 ``flat``
     the longest run of bit-identical readings seen, plus ``flat_extra``,
     at least ``FLAT_MIN`` = 6 [samples] (pressures and motor speeds only: a noisy sensor never
@@ -46,7 +47,7 @@ NU = 1.0
 #: safety factor of every threshold over the largest fault-free statistic [-]
 MARGIN = 1.5
 H_MIN = 4.0
-SPIKE_MIN = 8.0
+SPIKE_MIN = 3.0
 FLAT_EXTRA = 2
 #: the flat-line limit is never below this [samples]: a Modbus reading quantised to 1 Pa repeats
 #: by chance (~0.3 % per sample at 100 Pa noise), and a reading may be read twice in one period
