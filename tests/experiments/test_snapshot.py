@@ -40,6 +40,9 @@ CLOCK_KEYS: frozenset[str] = frozenset({"solve_time_ms", "wall_time_s"})
 #: keys that name the code or the input, not the result
 NOT_RESULT_KEYS: frozenset[str] = frozenset({"fingerprint", "pneumpc_version", "config", "description",
                                            "overrides"})  # overrides: the variant's name since 0.3
+#: the fault detector's verdict on the run (SPEC 20, added after the snapshot): it depends on the
+#: thresholds of the default reading, not on the control result the snapshot guards
+DIAGNOSIS_KEYS: frozenset[str] = frozenset({"alarms", "alarms_error"})
 
 
 def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -61,7 +64,7 @@ def _flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
 
 def result_leaves(metrics: dict[str, Any]) -> dict[str, Any]:
     """The leaves of a metrics.json that a restructuring must not change."""
-    kept = {k: v for k, v in metrics.items() if k not in CLOCK_KEYS | NOT_RESULT_KEYS}
+    kept = {k: v for k, v in metrics.items() if k not in CLOCK_KEYS | NOT_RESULT_KEYS | DIAGNOSIS_KEYS}
     return _flatten(kept)
 
 
