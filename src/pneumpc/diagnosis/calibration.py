@@ -52,8 +52,8 @@ def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, param
     ``pb_Pa``, ``pt_Pa``, ``n_a_rpm``, ``n_b_rpm``, ``mode``, ``pump_on``).
 
     Two passes: the residuals of every run give each channel's ``scale`` and,
-    normalised, ``spike`` (``margin`` x the largest pair of consecutive
-    residuals of opposite signs, the smaller of the two); then the runs are
+    normalised, ``spike`` (``margin`` x the largest ``min(|z_k|, 2 |z_k+1|)``
+    over consecutive residuals of opposite signs); then the runs are
     fed to the detector itself with ``h = inf`` and ``h`` is ``margin`` x the
     largest CUSUM statistic it built (drift ``nu``).
 
@@ -84,8 +84,9 @@ def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, param
         if not (scale[c] > 0):
             scale[c] = 1.0 if col.size == 0 else float(max(np.max(col), 1e-12))
     for i, c in enumerate(CHANNELS):
-        # the spike rule's statistic: consecutive residuals of opposite signs, the smaller of
-        # the two in magnitude (0 where the signs agree or one is missing)
+        # the spike rule's statistic: consecutive residuals of opposite signs, min(|first|,
+        # 2 |answer|) (0 where the signs agree or one is missing): the rule fires on a jump
+        # beyond `spike` answered beyond `spike / 2`
         pmax = 0.0
         for r in res:
             z = r[:, i] / scale[c]
@@ -93,7 +94,7 @@ def calibrate(circuit: str, series: Iterable[Mapping[str, np.ndarray]], *, param
                 continue
             a, b = z[:-1], z[1:]
             pair = np.where(np.isfinite(a) & np.isfinite(b) & (a * b < 0.0),
-                            np.minimum(np.abs(a), np.abs(b)), 0.0)
+                            np.minimum(np.abs(a), 2.0 * np.abs(b)), 0.0)
             pmax = max(pmax, float(np.max(pair)))
         spike[c] = float(max(spike_min, margin * pmax))
     # the CUSUM statistics as the detector itself builds them (its spike rule and the muting of

@@ -270,14 +270,14 @@ class FaultDetector:
             if c in ("n_a", "n_b"):
                 p = 0 if c == "n_a" else 1
                 self._motor_low[p] = 0.9 * self._motor_low[p] + 0.1 * min(zi, 0.0)
-            # spike: a jump beyond `spike` answered by one of the other sign, also beyond it, at
+            # spike: a jump beyond `spike` answered by one of the other sign beyond `spike / 2` at
             # the next sample (a reading that jumped and came back, or stepped: the calibration
             # sets `spike` above every such pair of the fault-free runs); a jump that is not
             # answered goes to the CUSUM one sample late
             feed = [zi]
             if c not in ("n_a", "n_b"):
                 pend = self._pending[i]
-                if pend != 0.0 and zi * pend < 0.0 and abs(zi) > self._spike[i]:
+                if pend != 0.0 and zi * pend < 0.0 and abs(zi) > 0.5 * self._spike[i]:
                     self._pending[i] = 0.0
                     new += self._raise(t, "spike", c, c, float(abs(pend)), "spike")
                     continue

@@ -13,8 +13,9 @@ docs/diagnosis.md) -- never by hand. A block holds, per residual channel
     fault-free run reached (at least ``h_min``) [-];
 ``spike``
     the spike test's threshold: a jump beyond it answered at the next sample
-    by one of the other sign beyond it; ``margin`` x the largest such pair in
-    the fault-free runs (the smaller of the two, at least ``spike_min`` = 3) [-];
+    by one of the other sign beyond half of it; ``margin`` x the largest
+    ``min(|z_k|, 2 |z_k+1|)`` of such pairs in the fault-free runs (at least
+    ``spike_min`` = 3) [-];
 ``flat``
     the longest run of bit-identical readings seen, plus ``flat_extra``,
     at least ``FLAT_MIN`` = 6 [samples] (pressures and motor speeds only: a noisy sensor never
