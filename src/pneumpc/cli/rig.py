@@ -1,4 +1,4 @@
-"""``pneumpc rig {serve,run,faults,registers}`` (SPEC 13).
+"""``pneumpc rig {serve,run,faults,registers,calibrate-detector}`` (SPEC 13, 20).
 
 Bad values (URL, port in use, unreachable rig, fault spec, fault target)
 raise :class:`~pneumpc.errors.PneumpcInputError`: exit status 2 with a
@@ -83,10 +83,16 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="As `pneumpc run --set`. Repeatable.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
+@click.option("--reaction", "reactions", multiple=True, metavar="KIND[:TARGET]=ACTION",
+              help="Fault detector reaction (alarm, degrade, safe), e.g. stuck-open:EV1=safe "
+                   "(defaults: docs/diagnosis.md). Repeatable.")
+@click.option("--no-diagnosis", is_flag=True, help="Run without the fault detector (SPEC 20).")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
-        sets: tuple[str, ...], force: bool, csv: bool) -> None:
+        sets: tuple[str, ...], force: bool, csv: bool, reactions: tuple[str, ...],
+        no_diagnosis: bool) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
+    from pneumpc.diagnosis import parse_reactions
     from pneumpc.errors import PneumpcInputError
     from pneumpc.runs.records import prepare_run_dir
     from pneumpc.rig.faults import parse_faults
@@ -97,11 +103,18 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     fl = parse_faults(faults, cfg.circuit)
     if duration is not None and not duration > 0:
         raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")
+    react = parse_reactions(reactions)
     io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
     prepare_run_dir(out, force=force)
+
+    def on_alarm(a) -> None:  # the status line of a fault (SPEC 20)
+        click.echo(f"  ALARM t = {a.t_s:.2f} s: {a.kind}:{a.target} ({a.residual} residual, "
+                   f"{a.test} test) -> {a.action}", err=True)
+
     try:
         with _sigterm_as_interrupt():
-            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl)
+            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl,
+                           diagnosis=not no_diagnosis, reactions=react, on_alarm=on_alarm)
     except KeyboardInterrupt:
         click.echo(f"interrupted: outputs off; the samples so far are in {out}/timeseries.parquet",
                    err=True)
@@ -115,6 +128,10 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
                f"{lp['period_ms']['p99']:.3f} ms; I/O p99 {lp['io_ms']['p99']:.3f} ms; overruns "
                f"{lp['overruns']} ({100 * lp['overrun_fraction']:.2f} %); I/O errors {lp['io_errors']}; "
                f"{lp['scheduling']}")
+    al = m.get("alarms")
+    if al is not None:
+        click.echo("  alarms: " + ("none" if not al else "; ".join(
+            f"{a['kind']}:{a['target']} at {a['t_s']:.2f} s -> {a['action']}" for a in al)))
     click.echo(f"wrote {out} ({r.status}{': ' + r.reason if r.reason else ''})")
     if r.status != "complete":
         sys.exit(1)
@@ -155,3 +172,41 @@ def registers() -> None:
     click.echo(f"{'addr':>4}  {'words':>5}  {'type':<4}  {'scale':>8}  name: meaning")
     for name, (addr, words, typ, scale, doc) in REGISTERS.items():
         click.echo(f"{addr:>4}  {words:>5}  {typ:<4}  {scale:>8g}  {name}: {doc}")
+
+
+@rig.command("calibrate-detector")
+@click.option("--circuit", type=click.Choice(["DPC", "VC", "both"], case_sensitive=False),
+              default="both", show_default=True)
+@click.option("--seeds", default="0,1,2", show_default=True,
+              help="Measurement-noise seeds of the published tests (comma-separated).")
+@click.option("--no-long", is_flag=True, help="Leave out the long tests (quicker; fewer samples).")
+@click.option("--no-payload", is_flag=True, help="Leave out the payload runs (0.5-2 kg).")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Thresholds file to write (default: the packaged pneumpc/diagnosis/thresholds.json).")
+def calibrate_detector_cmd(circuit: str, seeds: str, no_long: bool, no_payload: bool,
+                           out: Path | None) -> None:
+    """Set the fault detector's thresholds from fault-free simulated runs (SPEC 20).
+
+    Re-run it after the twin's default reading changes; it prints the
+    false-alarm bound the thresholds were designed for.
+    """
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.studies.diagnosis import PACKAGED_THRESHOLDS, calibrate_detector, write_thresholds
+
+    try:
+        sd = tuple(int(s) for s in seeds.split(",") if s.strip())
+    except ValueError:
+        raise PneumpcInputError(f"--seeds {seeds!r} must be integers separated by commas, "
+                                f"e.g. 0,1,2") from None
+    if not sd:
+        raise PneumpcInputError("--seeds needs at least one seed, e.g. 0,1,2")
+    path = out if out is not None else PACKAGED_THRESHOLDS
+    for c in (("DPC", "VC") if circuit.lower() == "both" else (circuit.upper(),)):
+        th, cfgs, _ = calibrate_detector(c, seeds=sd, long=not no_long, payload=not no_payload,
+                                         echo=lambda s: click.echo(s, err=True))
+        write_thresholds(th, path)
+        click.echo(f"{c}: {th.runs} fault-free runs, {th.samples} samples "
+                   f"({th.samples * 0.01 / 3600:.3f} h); runs with an alarm after calibration: "
+                   f"{', '.join(th.extra.get('runs_with_alarms', [])) or 'none'}; designed false-alarm "
+                   f"rate <= {th.false_alarm_bound_per_hour:.3g} per hour (rule of three, 95 %)")
+    click.echo(f"wrote {path}")
