@@ -130,8 +130,8 @@ class DashboardChild:
 
 
 def start_child(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: int = 8050,
-                token: str | None = None, timeout: float = 30.0) -> DashboardChild:
-    """Start ``pneumpc dashboard`` with a UDP live port in a child process; return once it listens.
+                token: str | None = None, live: bool = True, timeout: float = 60.0) -> DashboardChild:
+    """Start the dashboard server (with a UDP live port) in a child process; return once it listens.
 
     Parameters
     ----------
@@ -141,6 +141,8 @@ def start_child(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: i
         HTTP address (port 0: any free port).
     token : str, optional
         Stop token (``--allow-stop``), passed in the environment.
+    live : bool
+        Open the UDP live port (``live_port`` of the result; -1 without).
     timeout : float
         Longest wait for the server to listen [s].
 
@@ -154,13 +156,15 @@ def start_child(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: i
     if token:
         env[TOKEN_ENV] = token
     cmd = [sys.executable, "-m", "pneumpc.dashboard", "--host", host, "--port", str(port),
-           "--live-port", "0", *[str(r) for r in roots]]
+           *(["--live-port", "0"] if live else []), *[str(r) for r in roots]]
     errlog = tempfile.TemporaryFile(mode="w+")      # never a pipe nobody drains (it could fill)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errlog, env=env, text=True)
     url = None
     udp = None
     t_end = time.monotonic() + timeout
     assert proc.stdout is not None
+    if not live:
+        udp = -1
     while time.monotonic() < t_end and (url is None or udp is None):
         if proc.poll() is not None:
             break
