@@ -29,6 +29,8 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "calibrate": ("pneumpc.cli.openloop", "calibrate", "VC tank pre-charge calibration of the pump bounds (JSON)."),
     "rig": ("pneumpc.cli.rig", "rig", "Run a rig: virtual rig over Modbus TCP, real-time loop, faults (SPEC 13)."),
     "study": ("pneumpc.cli.study", "study", "Sweeps and multi-objective tuning on Dask (SPEC 12)."),
+    "dashboard": ("pneumpc.cli.dashboard", "dashboard",
+                  "Local web app: runs, compare, studies, live rig runs (SPEC 18)."),
 }
 
 

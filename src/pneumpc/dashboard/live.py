@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import hmac
 import json
+import socket
 import time
 from typing import Any, AsyncIterator
 
@@ -70,6 +72,10 @@ class LiveHub:
         loop = asyncio.get_running_loop()
         transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), local_addr=(host, port))
         self._transport = transport
+        sock = transport.get_extra_info("socket")
+        if sock is not None:             # room for ~20 s of samples while the event loop is busy
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.port = int(transport.get_extra_info("sockname")[1])
         return self.port
 
