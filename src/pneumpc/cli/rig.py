@@ -83,8 +83,20 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="As `pneumpc run --set`. Repeatable.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
+@click.option("--live", is_flag=True,
+              help="Serve the dashboard's live page while the run goes (SPEC 18; needs the dashboard "
+                   "extra). The loop never waits for it: samples it cannot take are dropped.")
+@click.option("--live-host", default="127.0.0.1", show_default=True,
+              help="Address of the live dashboard. Anything but loopback lets whoever reaches it watch "
+                   "the run and read the results beside --out.")
+@click.option("--live-port", type=int, default=8050, show_default=True,
+              help="HTTP port of the live dashboard (0: any free port).")
+@click.option("--allow-stop", is_flag=True,
+              help="With --live: a stop button (outputs off, the run ends, its record kept), guarded by "
+                   "a token printed at start.")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
-        sets: tuple[str, ...], force: bool, csv: bool) -> None:
+        sets: tuple[str, ...], force: bool, csv: bool, live: bool, live_host: str, live_port: int,
+        allow_stop: bool) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
     from pneumpc.errors import PneumpcInputError
@@ -97,15 +109,28 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     fl = parse_faults(faults, cfg.circuit)
     if duration is not None and not duration > 0:
         raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")
+    if allow_stop and not live:
+        raise PneumpcInputError("--allow-stop needs --live (the stop button is on the live page)")
     io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
     prepare_run_dir(out, force=force)
+    child = publisher = None
+    if live:
+        child, publisher = _start_live(cfg, io_spec, out, live_host, live_port, allow_stop)
     try:
         with _sigterm_as_interrupt():
-            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl)
+            r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl,
+                           live=publisher)
+        if publisher is not None:
+            publisher.last_end = {"status": r.status, "reason": r.reason}
     except KeyboardInterrupt:
         click.echo(f"interrupted: outputs off; the samples so far are in {out}/timeseries.parquet",
                    err=True)
+        if publisher is not None:
+            publisher.last_end = {"status": "incomplete", "reason": "interrupted"}
         raise
+    finally:
+        if child is not None:
+            _stop_live(child, publisher)
     m = r.metrics
     if "rmse_mm" in m:
         for line in _summary(m):
@@ -115,9 +140,53 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
                f"{lp['period_ms']['p99']:.3f} ms; I/O p99 {lp['io_ms']['p99']:.3f} ms; overruns "
                f"{lp['overruns']} ({100 * lp['overrun_fraction']:.2f} %); I/O errors {lp['io_errors']}; "
                f"{lp['scheduling']}")
+    if publisher is not None:
+        lv = m.get("live", {})
+        click.echo(f"  live: {lv.get('sent', 0)} datagrams sent, {lv.get('dropped', 0)} dropped")
     click.echo(f"wrote {out} ({r.status}{': ' + r.reason if r.reason else ''})")
     if r.status != "complete":
         sys.exit(1)
+
+
+def _start_live(cfg, io_spec: str, out: Path, host: str, port: int, allow_stop: bool):
+    """The live dashboard in its own process (D-D2) and the loop's publisher to it."""
+    import secrets
+
+    from pneumpc.errors import PneumpcInputError
+
+    try:
+        import starlette  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError as exc:
+        raise PneumpcInputError(f"--live needs the 'dashboard' extra ({exc.name} is missing): "
+                                "pip install 'pneumpc[dashboard]'") from None
+    from pneumpc.dashboard.server import is_loopback, start_child
+    from pneumpc.rig.live import LivePublisher
+
+    if not is_loopback(host):
+        click.echo(f"warning: binding {host}: anyone who can reach {host} can watch this run and read "
+                   f"the runs beside {out}", err=True)
+    token = secrets.token_urlsafe(16) if allow_stop else None
+    child = start_child([Path(out).resolve().parent], host=host, port=port, token=token)
+    pub = LivePublisher(child.live_port, token=token)
+    pub.info(experiment=cfg.name, circuit=cfg.circuit, io=io_spec, out=str(out),
+             Ts=float(cfg.params.timing.Ts), allow_stop=allow_stop)
+    if token:
+        click.echo(f"stop token: {token}")
+    click.echo(f"live dashboard: {child.url}#/live")
+    return child, pub
+
+
+def _stop_live(child, pub) -> None:
+    """Tell the page how the run ended, give it a moment to show it, end the server."""
+    import time
+
+    if pub is not None:
+        time.sleep(0.3)                 # the last samples first
+        pub.end(**(pub.last_end or {"status": "ended", "reason": ""}))
+        time.sleep(1.0)
+        pub.close()
+    child.stop()
 
 
 @rig.command("faults")

@@ -158,24 +158,29 @@ def start_child(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: i
     cmd = [sys.executable, "-m", "pneumpc.dashboard", "--host", host, "--port", str(port),
            *(["--live-port", "0"] if live else []), *[str(r) for r in roots]]
     errlog = tempfile.TemporaryFile(mode="w+")      # never a pipe nobody drains (it could fill)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errlog, env=env, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errlog, env=env)
     url = None
-    udp = None
+    udp: int | None = -1 if not live else None
     t_end = time.monotonic() + timeout
     assert proc.stdout is not None
-    if not live:
-        udp = -1
+    fd = proc.stdout.fileno()
+    buf = b""                        # read unbuffered: select() does not see a buffered line
     while time.monotonic() < t_end and (url is None or udp is None):
-        if proc.poll() is not None:
-            break
-        r, _, _ = select.select([proc.stdout], [], [], 0.1)
-        if not r:
+        if not select.select([fd], [], [], 0.1)[0]:
+            if proc.poll() is not None:
+                break
             continue
-        line = proc.stdout.readline()
-        if line.startswith("dashboard: "):
-            url = line.split(" ", 1)[1].strip()
-        elif line.startswith("live-udp: "):
-            udp = int(line.split(" ", 1)[1])
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            break
+        buf += chunk
+        while b"\n" in buf:
+            raw, buf = buf.split(b"\n", 1)
+            line = raw.decode(errors="replace")
+            if line.startswith("dashboard: "):
+                url = line.split(" ", 1)[1].strip()
+            elif line.startswith("live-udp: "):
+                udp = int(line.split(" ", 1)[1])
     if url is None or udp is None:
         if proc.poll() is None:
             proc.kill()

@@ -118,6 +118,10 @@ class LivePublisher:
         self.sent = 0
         self.dropped = 0
         self.refused_stops = 0
+        self.alarms = 0
+        #: how the run ended, sent by the caller with :meth:`end` (``status``, ``reason``)
+        self.last_end: dict[str, Any] | None = None
+        self._last_fallback = ""
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((host, 0))
         self._sock.setblocking(False)
@@ -140,6 +144,16 @@ class LivePublisher:
         vals = dict(row)
         vals["wall_s"] = time.time()
         return self._send(encode_sample(vals))
+
+    def on_row(self, row: dict[str, Any]) -> bool:
+        """The loop's hook for each recorded row: an alarm when its ``fallback`` reason
+        appears or changes, then :meth:`publish`."""
+        fb = row.get("fallback") or ""
+        if fb and fb != self._last_fallback:
+            self.alarms += 1
+            self.alarm(t_s=row.get("t_s"), kind="fallback", message=str(fb)[:500])
+        self._last_fallback = fb
+        return self.publish(row)
 
     def info(self, **data: Any) -> bool:
         """Send the run's information (experiment, circuit, Ts, n_steps, ...)."""

@@ -218,7 +218,7 @@ class RigLoop:
                  duration_s: float | None = None, force: bool = False, csv: bool = False,
                  figures: bool = True, realtime: bool = True, faults: tuple = (),
                  max_link_loss_s: float = 1.0, progress: Callable[[int, int], None] | None = None,
-                 stop: threading.Event | None = None) -> None:
+                 stop: threading.Event | None = None, live: Any = None) -> None:
         from pneumpc.experiments.build import make_parts
         from pneumpc.runs.records import prepare_run_dir
 
@@ -234,7 +234,7 @@ class RigLoop:
         self.n_steps = n_steps
         self.csv, self.figures, self.realtime = csv, figures, realtime
         self.faults, self.max_link_loss_s = tuple(faults), float(max_link_loss_s)
-        self.progress, self.stop = progress, stop
+        self.progress, self.stop, self.live = progress, stop, live
         self.run_dir = prepare_run_dir(out_dir, force=force)
         _, self.controller, supervisor, setpoint = make_parts(cfg)
         check_pairing(self.controller, cfg.circuit, Ts)
@@ -268,6 +268,8 @@ class RigLoop:
                     "rig_k": int(reading.k) if reading else -1, "overrun": int(overrun)})
         self.rows.add(row)
         self.writer.put(("row", {c: row[c] for c in COLUMNS + LOOP_COLUMNS}))
+        if self.live is not None:    # SPEC 18: never blocks, a datagram the socket cannot take is dropped
+            self.live.on_row(row)
 
     def _tracking_started(self, cmd: Any) -> None:
         """VC: the pre-charge's time and energy, on disk before tracking is recorded."""
@@ -299,6 +301,8 @@ class RigLoop:
         while not loop.done:
             if self.stop is not None and self.stop.is_set():
                 return "incomplete", "stopped"
+            if self.live is not None and self.live.poll_stop():    # the token checked by the publisher
+                return "incomplete", "stopped from the dashboard"
             deadline = t_start + i * Ts
             wake = _sleep_until(deadline) if realtime else time.perf_counter()
             period = wake - prev_wake if realtime else math.nan
@@ -476,6 +480,10 @@ class RigLoop:
             "cpus": os.cpu_count(),
             "recorder_error": repr(self.writer.error) if self.writer.error else "",
         }
+        if self.live is not None:
+            lv = self.live
+            metrics["live"] = {"sent": lv.sent, "dropped": lv.dropped, "alarms": lv.alarms,
+                               "refused_stops": lv.refused_stops}
         metrics = write_run(run_dir, cfg, metrics, status=status, reason=reason)
         if self.figures and len(df) >= 2 and "rmse_mm" in metrics:
             from pneumpc.runs.figures import plot_test, save_figure
@@ -489,7 +497,7 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                force: bool = False, csv: bool = False, figures: bool = True,
                realtime: bool = True, faults: tuple = (), max_link_loss_s: float = 1.0,
                progress: Callable[[int, int], None] | None = None,
-               stop: threading.Event | None = None) -> RigRun:
+               stop: threading.Event | None = None, live: Any = None) -> RigRun:
     """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
 
     A thin front door of :class:`RigLoop`.
@@ -515,6 +523,11 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         Stop safely after this long without a successful read [s].
     stop : threading.Event, optional
         Set it to end the run early (safe state, data kept).
+    live : LivePublisher, optional
+        Publishes every recorded row to a dashboard without blocking and
+        reports a stop request carrying the run's token (SPEC 18,
+        :mod:`pneumpc.rig.live`); such a stop ends the run as ``stop`` does,
+        reason "stopped from the dashboard". Counts in metrics.json ``live``.
 
     Raises
     ------
@@ -525,4 +538,4 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
     """
     return RigLoop(cfg, io, out_dir, duration_s=duration_s, force=force, csv=csv,
                    figures=figures, realtime=realtime, faults=faults,
-                   max_link_loss_s=max_link_loss_s, progress=progress, stop=stop).run()
+                   max_link_loss_s=max_link_loss_s, progress=progress, stop=stop, live=live).run()
