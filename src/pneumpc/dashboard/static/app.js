@@ -39,11 +39,11 @@ function plot(el, name, title, xLabel, yLabel, series, data, extra = {}) {
 const stepped = () => uPlot.paths.stepped({align: 1});
 
 // the plots of one run's (or the live run's) columns; returns {name: [uPlot, builder]}
-function runPlots(el, c, prefix = "") {
+function runPlots(el, c, prefix = "", circuit = null) {
   const t = c.t_s || [];
   const out = {};
   const add = (name, title, yl, series, cols) => {
-    if (!cols.some((a) => a && a.some((v) => v !== null))) return;
+    if (!cols.some((a) => a && a.some((v) => v !== null)) && !(circuit && (name === "pumps" || name === "tank"))) return;
     out[name] = plot(el, prefix + name, title, "t [s]", yl, series, [t, ...cols.map((a) => a || t.map(() => null))]);
   };
   const y = scale(c.y_m, 1e3), yd = scale(c.yd_m, 1e3);
@@ -52,9 +52,9 @@ function runPlots(el, c, prefix = "") {
   add("error", "Tracking error (setpoint - y)", "[mm]", [{label: "error"}], [err]);
   add("pressures", "Chamber pressures (absolute)", "[bar]", [{label: "pa"}, {label: "pb"}], [scale(c.pa_Pa, 1e-5), scale(c.pb_Pa, 1e-5)]);
   add("mode", "Valve mode", "[-]", [{label: "mode", paths: stepped()}], [c.mode]);
-  const hasSpeed = ["n_a_rpm", "n_b_rpm"].some((k) => c[k] && c[k].some((v) => v));
+  const hasSpeed = circuit ? circuit === "DPC" : ["n_a_rpm", "n_b_rpm"].some((k) => c[k] && c[k].some((v) => v));
   if (hasSpeed) add("pumps", "Pump speeds", "[rpm]", [{label: "n_a"}, {label: "n_b"}], [c.n_a_rpm, c.n_b_rpm]);
-  add("tank", "Tank pressure (absolute)", "[bar]", [{label: "pt"}], [scale(c.pt_Pa, 1e-5)]);
+  if (circuit !== "DPC") add("tank", "Tank pressure (absolute)", "[bar]", [{label: "pt"}], [scale(c.pt_Pa, 1e-5)]);
   add("energy", "Cumulative energy", "[J]", [{label: "system"}, {label: "pump"}, {label: "valve"}], [c.e_system_J, c.e_pump_J, c.e_valve_J]);
   add("timing", "Loop timing", "[ms]", [{label: "period"}, {label: "compute"}, {label: "I/O"}], [c.period_ms, c.compute_ms, c.io_ms]);
   return out;
@@ -232,8 +232,8 @@ async function pageLive() {
     });
   }
   const cols = Object.fromEntries(LIVE_COLS.map((k) => [k, []]));
-  let plots = null, overruns = 0, fallbacks = 0, updates = 0, t0 = performance.now();
-  const lags = [];
+  let plots = null, overruns = 0, fallbacks = 0, updates = 0, circuit = null, first = true;
+  const lags = [], stamps = [];
   window.__live = {samples: 0, updates: 0, lagMs: null, maxLagMs: null};
   liveSource = new EventSource("/api/live");
   liveSource.onmessage = (ev) => {
@@ -241,6 +241,7 @@ async function pageLive() {
     const now = Date.now() / 1000;
     if (msg.info) {
       document.getElementById("live-name").textContent = `${msg.info.experiment || ""} (${msg.info.circuit || ""}, ${msg.info.io || ""})`;
+      circuit = msg.info.circuit || null;
     }
     if (msg.alarms) {
       document.getElementById("alarms").innerHTML = msg.alarms.map((a) => `<li>t = ${fmt(a.t_s, 2)} s: ${esc(a.kind)} ${esc(a.message)}</li>`).join("");
@@ -252,29 +253,34 @@ async function pageLive() {
       for (const k of LIVE_COLS) cols[k].push(s[k]);
       if (s.overrun) overruns++;
       if (s.fallback) fallbacks++;
-      lags.push((now - s.wall_s) * 1e3);
+      if (!first) lags.push((now - s.wall_s) * 1e3);     // the first batch is history, not lag
     }
     if (msg.samples.length) {
       updates++;
+      stamps.push(performance.now());
+      while (stamps.length && stamps[0] < stamps[stamps.length - 1] - 2000) stamps.shift();
       for (const k of LIVE_COLS) if (cols[k].length > LIVE_WINDOW) cols[k].splice(0, cols[k].length - LIVE_WINDOW);
       if (lags.length > 500) lags.splice(0, lags.length - 500);
       const last = msg.samples[msg.samples.length - 1];
       const lag = (now - last.wall_s) * 1e3;
       window.__live = {samples: (window.__live.samples || 0) + msg.samples.length, updates,
-        lagMs: lag, maxLagMs: Math.max(...lags)};
+        lagMs: first ? null : lag, maxLagMs: lags.length ? Math.max(...lags) : null};
       document.getElementById("live-samples").textContent = window.__live.samples;
-      document.getElementById("live-rate").textContent = fmt(updates / ((performance.now() - t0) / 1000), 1);
-      document.getElementById("live-lag").textContent = `${fmt(lag, 0)} (max ${fmt(Math.max(...lags), 0)} over the last ${lags.length})`;
+      if (stamps.length > 1) document.getElementById("live-rate").textContent =
+        fmt((stamps.length - 1) / ((stamps[stamps.length - 1] - stamps[0]) / 1000), 1);
+      if (lags.length) document.getElementById("live-lag").textContent =
+        `${fmt(lag, 0)} (max ${fmt(Math.max(...lags), 0)} over the last ${lags.length} samples)`;
+      first = false;
       document.getElementById("live-period").textContent = fmt(last.period_ms, 2);
       document.getElementById("live-overruns").textContent = overruns;
       document.getElementById("live-fallbacks").textContent = fallbacks;
       if (!plots) {
-        plots = runPlots(document.getElementById("plots"), cols, "live-");
+        plots = runPlots(document.getElementById("plots"), cols, "live-", circuit);
       } else {
         const c = cols, y = scale(c.y_m, 1e3), yd = scale(c.yd_m, 1e3);
         const data = {
           position: [y, yd], error: [y.map((v, i) => v === null || yd[i] === null ? null : yd[i] - v)],
-          pressures: [scale(c.pa_Pa, 1e-5), scale(c.pb_Pa, 1e-5)], mode: [c.mode], pumps: [c.n_a_rpm, c.n_b_rpm],
+          pressures: [scale(c.pa_Pa, 1e-5), scale(c.pb_Pa, 1e-5)], mode: [c.mode], pumps: [c.n_a_rpm.slice(), c.n_b_rpm.slice()],
           tank: [scale(c.pt_Pa, 1e-5)], energy: [c.e_system_J, c.e_system_J.map(() => null), c.e_system_J.map(() => null)],
           timing: [c.period_ms, c.compute_ms, c.io_ms],
         };
