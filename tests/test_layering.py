@@ -3,7 +3,8 @@
     base (errors, params, modes, signals, data, _version, _numba_cache) 0 < models 1 < plant 2
     < control 3 < closedloop/loop 4 < experiments 5 (what an experiment is: config, variants,
     registry, trajectory, metrics, fidelity, build, fingerprint) < runs 6 (the run-folder writer)
-    < report 7 (the reproduction report) < studies/bench/rig/gym/ident 8 < cli 9
+    < report 7 (the reproduction report) < studies/bench/rig/gym/ident 8
+    < dashboard 9 (the web app; reads run folders, receives rig.live's datagrams) < cli 10
 
 A module never imports one of a higher layer, at module level or inside a
 function. Read with :mod:`ast` (nothing is imported), so a lazy import
@@ -33,12 +34,13 @@ LAYERS: dict[str, int] = {
     "runs": 6,
     "report": 7,
     "studies": 8, "bench": 8, "rig": 8, "gym": 8, "ident": 8,
-    "cli": 9,
+    "dashboard": 9,
+    "cli": 10,
 }
 #: the rule of issue 13 stated outright: these never import those
 LOWER = ("models", "plant", "control")
 HIGHER = ("closedloop", "loop", "experiments", "runs", "report", "studies", "bench", "rig", "gym", "ident",
-          "cli")
+          "dashboard", "cli")
 
 
 def _module_name(path: Path) -> list[str]:
