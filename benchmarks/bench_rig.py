@@ -10,7 +10,14 @@
 3. the time-budget case ``pneumpc run PTest5 --set controller.Nm=8 --set
    controller.Ndelta=2 --set controller.time_budget_ms=2``: solve p99 and
    the fraction of solves proven optimal (skipped with --skip-budget or if
-   the configuration key does not exist).
+   the configuration key does not exist);
+4. the live dashboard (SPEC 18, issue 21): ``pneumpc rig run PTest5 --io sim``
+   without and with ``--live`` (alternating, ``--repeats`` times each) while
+   a client reads ``GET /api/live``: the loop's overrun fraction with and
+   without, how far each sample trails the loop when the client gets it
+   (receive time - the loop's publish time, same clock; the first event, the
+   history, left out), the updates per second and the datagrams dropped.
+   ``--live-only`` runs this section alone.
 
 Prints one JSON document: the figures, the targets of the issue and whether
 each is met, and the machine (cores, CPU, load average before and after --
@@ -23,10 +30,13 @@ import argparse
 import json
 import os
 import platform
+import re
+import select
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -71,17 +81,110 @@ def wait_for_server(port: int, timeout: float = 60.0) -> None:
     raise RuntimeError(f"rig serve did not answer on port {port} within {timeout} s")
 
 
+def _live_client(base: str, lags: list[float], stamps: list[float], stop: threading.Event) -> None:
+    """Read /api/live until the server goes: each sample's lag [ms], each non-empty event's time [s]."""
+    import httpx
+
+    first = True
+    try:
+        with httpx.stream("GET", base + "api/live", timeout=httpx.Timeout(5.0, read=None)) as r:
+            for line in r.iter_lines():
+                if stop.is_set():
+                    return
+                if not line.startswith("data: "):
+                    continue
+                now = time.time()
+                msg = json.loads(line[6:])
+                if msg["samples"]:
+                    if not first:
+                        lags.extend((now - x["wall_s"]) * 1e3 for x in msg["samples"])
+                        stamps.append(now)
+                    first = False
+    except (httpx.HTTPError, OSError):
+        return
+
+
+def _rig_run(d: Path, live: bool, duration: float) -> dict:
+    """One ``rig run PTest5 --io sim`` (with --live: a client on /api/live); its loop figures."""
+    cmd = [str(BIN), "rig", "run", "PTest5", "--io", "sim", "--out", str(d), "--force",
+           "--duration", str(duration)] + (["--live", "--live-port", "0"] if live else [])
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    lags: list[float] = []
+    stamps: list[float] = []
+    stop = threading.Event()
+    th = None
+    text = b""
+    fd = proc.stdout.fileno()
+    while live and th is None and proc.poll() is None:
+        if select.select([fd], [], [], 0.5)[0]:
+            text += os.read(fd, 4096)
+            m = re.search(rb"live dashboard: (\S+?)#/live", text)
+            if m:
+                th = threading.Thread(target=_live_client, args=(m.group(1).decode(), lags, stamps, stop),
+                                      daemon=True)
+                th.start()
+    rest, _ = proc.communicate()
+    stop.set()
+    if th is not None:
+        th.join(timeout=10)
+    m = json.loads((d / "metrics.json").read_text())
+    lp = m["loop"]
+    r = {"live": live, "status": m["status"], "overrun_fraction": lp["overrun_fraction"],
+         "overruns": lp["overruns"], "samples": lp["samples"], "period_p99_ms": lp["period_ms"]["p99"],
+         "exit": proc.returncode}
+    if live:
+        lv = m.get("live", {})
+        span = (stamps[-1] - stamps[0]) if len(stamps) > 1 else float("nan")
+        r.update(datagrams_sent=lv.get("sent"), datagrams_dropped=lv.get("dropped"),
+                 samples_received=len(lags),
+                 lag_ms={"median": float(np.median(lags)), "p99": float(np.percentile(lags, 99)),
+                         "max": float(np.max(lags))} if lags else None,
+                 updates_per_s=(len(stamps) - 1) / span if len(stamps) > 1 else None)
+    return r
+
+
+def live_section(out: Path, repeats: int, duration: float = 7.5) -> tuple[dict, dict]:
+    """Section 4: overruns without and with --live, the live lag and rate (SPEC 18)."""
+    runs = []
+    for i in range(repeats):
+        for live in (False, True):
+            runs.append(_rig_run(out / f"live{int(live)}-{i}", live, duration))
+    off = [r for r in runs if not r["live"]]
+    on = [r for r in runs if r["live"]]
+    lag_p99 = max((r["lag_ms"]["p99"] for r in on if r["lag_ms"]), default=float("nan"))
+    lag_max = max((r["lag_ms"]["max"] for r in on if r["lag_ms"]), default=float("nan"))
+    rate = min((r["updates_per_s"] for r in on if r["updates_per_s"]), default=float("nan"))
+    worst = {"overrun_fraction_without": max(r["overrun_fraction"] for r in off),
+             "overrun_fraction_with": max(r["overrun_fraction"] for r in on),
+             "lag_p99_ms": lag_p99, "lag_max_ms": lag_max, "updates_per_s_min": rate,
+             "datagrams_dropped": sum(r["datagrams_dropped"] or 0 for r in on)}
+    targets = {"live_lag_max_ms<=200": lag_max <= 200.0,
+               "live_updates_per_s>=10": rate >= 10.0,
+               "live_overrun_fraction<=0.01": worst["overrun_fraction_with"] <= 0.01,
+               "live_all_complete": all(r["status"] == "complete" for r in runs)}
+    return {"experiment": "PTest5", "io": "sim", "duration_s": duration, "repeats": repeats,
+            "runs": runs, "worst": worst}, targets
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--skip-budget", action="store_true")
+    ap.add_argument("--live-only", action="store_true", help="only section 4 (the live dashboard)")
     a = ap.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench_rig_"))
     out.mkdir(parents=True, exist_ok=True)
     load_before = os.getloadavg()
     doc: dict = {"machine": {"cpus": os.cpu_count(), "cpu": cpu_model(),
                              "python": platform.python_version(), "load_average_before": load_before}}
+    if a.live_only:
+        doc["live"], targets = live_section(out, a.repeats)
+        doc["targets_met"] = targets
+        doc["machine"]["load_average_after"] = os.getloadavg()
+        doc["out"] = str(out)
+        print(json.dumps(doc, indent=2))
+        return
 
     # 2. the simulated reference
     sim = subprocess.run([str(BIN), "run", "PTest5-Nm5", "--out", str(out / "sim"), "--force",
@@ -150,6 +253,9 @@ def main() -> None:
             targets["budget_solve_p99_ms<=2.5"] = entry["solve_ms"]["p99"] <= 2.5
         else:
             doc["time_budget"] = {"error": b.stderr.strip().splitlines()[-1:]}
+    # 4. the live dashboard
+    doc["live"], live_targets = live_section(out, a.repeats)
+    targets.update(live_targets)
     doc["targets_met"] = targets
     doc["machine"]["load_average_after"] = os.getloadavg()
     doc["out"] = str(out)
