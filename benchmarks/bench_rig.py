@@ -81,8 +81,10 @@ def wait_for_server(port: int, timeout: float = 60.0) -> None:
     raise RuntimeError(f"rig serve did not answer on port {port} within {timeout} s")
 
 
-def _live_client(base: str, lags: list[float], stamps: list[float], stop: threading.Event) -> None:
-    """Read /api/live until the server goes: each sample's lag [ms], each non-empty event's time [s]."""
+def _live_client(base: str, lags: list[float], stamps: list[float], stop: threading.Event,
+                 hub_lags: list[float] | None = None) -> None:
+    """Read /api/live until the server goes: each sample's lag [ms] (and its part up to the
+    dashboard's receipt, ``hub_lags``), each non-empty event's time [s]."""
     import httpx
 
     first = True
@@ -98,6 +100,8 @@ def _live_client(base: str, lags: list[float], stamps: list[float], stop: thread
                 if msg["samples"]:
                     if not first:
                         lags.extend((now - x["wall_s"]) * 1e3 for x in msg["samples"])
+                        if hub_lags is not None:
+                            hub_lags.extend((x["recv_s"] - x["wall_s"]) * 1e3 for x in msg["samples"])
                         stamps.append(now)
                     first = False
     except (httpx.HTTPError, OSError):
@@ -110,6 +114,7 @@ def _rig_run(d: Path, live: bool, duration: float) -> dict:
            "--duration", str(duration)] + (["--live", "--live-port", "0"] if live else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     lags: list[float] = []
+    hub_lags: list[float] = []
     stamps: list[float] = []
     stop = threading.Event()
     th = None
@@ -120,7 +125,7 @@ def _rig_run(d: Path, live: bool, duration: float) -> dict:
             text += os.read(fd, 4096)
             m = re.search(rb"live dashboard: (\S+?)#/live", text)
             if m:
-                th = threading.Thread(target=_live_client, args=(m.group(1).decode(), lags, stamps, stop),
+                th = threading.Thread(target=_live_client, args=(m.group(1).decode(), lags, stamps, stop, hub_lags),
                                       daemon=True)
                 th.start()
     rest, _ = proc.communicate()
@@ -139,6 +144,9 @@ def _rig_run(d: Path, live: bool, duration: float) -> dict:
                  samples_received=len(lags),
                  lag_ms={"median": float(np.median(lags)), "p99": float(np.percentile(lags, 99)),
                          "max": float(np.max(lags))} if lags else None,
+                 lag_to_dashboard_ms={"median": float(np.median(hub_lags)),
+                                      "p99": float(np.percentile(hub_lags, 99)),
+                                      "max": float(np.max(hub_lags))} if hub_lags else None,
                  updates_per_s=(len(stamps) - 1) / span if len(stamps) > 1 else None)
     return r
 

@@ -20,8 +20,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=8050)
     ap.add_argument("--live-port", type=int, default=None)
+    ap.add_argument("--nice", type=int, default=0)
     a = ap.parse_args(argv)
-    serve(a.roots, host=a.host, port=a.port, live_port=a.live_port, token=os.environ.get(TOKEN_ENV) or None)
+    serve(a.roots, host=a.host, port=a.port, live_port=a.live_port, token=os.environ.get(TOKEN_ENV) or None,
+          nice=a.nice)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import collections
 import contextlib
 import hmac
 import json
+import os
 import socket
 import time
 from typing import Any, AsyncIterator
@@ -28,6 +29,13 @@ __all__ = ["LiveHub", "PUSH_S"]
 PUSH_S = 0.05
 #: samples sent to a client when it connects (the recent history) [-]
 HISTORY = 3000
+
+
+def _nice() -> int | None:
+    try:
+        return os.getpriority(os.PRIO_PROCESS, 0)
+    except (AttributeError, OSError):
+        return None
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -125,7 +133,7 @@ class LiveHub:
             lag = (last["recv_s"] - last["wall_s"]) * 1e3
         return {"received": self.seq, "kept": len(self.samples), "bad": self.bad,
                 "receive_lag_ms": lag, "port": self.port, "allow_stop": self.token is not None,
-                "stop_requested": self.stop_requested is not None}
+                "stop_requested": self.stop_requested is not None, "nice": _nice()}
 
     def snapshot(self) -> dict[str, Any]:
         """The state without samples (``/api/live/state``)."""

@@ -57,7 +57,8 @@ def _bind(host: str, port: int) -> socket.socket:
 
 
 def serve(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: int = 8050,
-          live_port: int | None = None, token: str | None = None, out: TextIO | None = None) -> None:
+          live_port: int | None = None, token: str | None = None, out: TextIO | None = None,
+          nice: int = 0) -> None:
     """Serve the dashboard until interrupted.
 
     Parameters
@@ -76,6 +77,9 @@ def serve(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: int = 8
     out : file, optional
         Where the start lines go (default stdout): ``dashboard: URL`` and,
         with a live port, ``live-udp: PORT``.
+    nice : int
+        Change of this process's nice value (negative: more CPU share under
+        load; kept as it is where the OS does not permit it).
     """
     import uvicorn
 
@@ -83,6 +87,11 @@ def serve(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: int = 8
     from pneumpc.dashboard.live import LiveHub
 
     out = out or sys.stdout
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError:          # not permitted: run at the normal share
+            pass
     sock = _bind(host, port)
     allowed = None if is_loopback(host) else ["*"]
     hub = LiveHub(token=token)
@@ -155,8 +164,10 @@ def start_child(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: i
     env.pop(TOKEN_ENV, None)
     if token:
         env[TOKEN_ENV] = token
+    # a live child asks for a larger CPU share (nice -10 where permitted): on a loaded machine a
+    # normal-priority server was seen to hold samples back for up to 0.5 s (docs/dashboard.md)
     cmd = [sys.executable, "-m", "pneumpc.dashboard", "--host", host, "--port", str(port),
-           *(["--live-port", "0"] if live else []), *[str(r) for r in roots]]
+           *(["--live-port", "0", "--nice", "-10"] if live else []), *[str(r) for r in roots]]
     errlog = tempfile.TemporaryFile(mode="w+")      # never a pipe nobody drains (it could fill)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=errlog, env=env)
     url = None
