@@ -149,7 +149,7 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
 
 
 def _start_live(cfg, io_spec: str, out: Path, host: str, port: int, allow_stop: bool):
-    """The live dashboard in its own process (D-D2) and the loop's publisher to it."""
+    """The live dashboard in its own process (D-W2) and the loop's publisher to it."""
     import secrets
 
     from pneumpc.errors import PneumpcInputError
