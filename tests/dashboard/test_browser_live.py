@@ -25,6 +25,8 @@ from .browser import launch, need_browser, screenshot
 pytestmark = pytest.mark.slow
 
 BIN = Path(sys.executable).parent / "pneumpc"
+#: longest wait for the first live sample [ms] (the loop starts after the controller's warm-up)
+WARMUP_MS = 600_000
 
 
 def start_run(out: Path, *extra: str, duration: float) -> tuple[subprocess.Popen, dict[str, str]]:
@@ -97,7 +99,8 @@ def test_live_trace_grows_and_stop_is_absent_without_allow_stop(browser, root):
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(got["url"])
-    page.wait_for_function("window.__plots && window.__plots['live-position']", timeout=60000)
+    # the first samples come after the controller's warm-up (numba compiles on a cold cache: minutes)
+    page.wait_for_function("window.__plots && window.__plots['live-position']", timeout=WARMUP_MS)
     n1 = trace_length(page)
     page.wait_for_timeout(1000)
     n2 = trace_length(page)
@@ -123,7 +126,7 @@ def test_stop_needs_the_token_and_ends_the_run_safely(browser, root):
     assert len(got["token"]) >= 16
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     page.goto(got["url"])
-    page.wait_for_function("window.__plots && window.__plots['live-position']", timeout=60000)
+    page.wait_for_function("window.__plots && window.__plots['live-position']", timeout=WARMUP_MS)
     assert page.locator("#stop-btn").count() == 1
     # without the token (and with a wrong one): 403, the run goes on
     assert post_stop(page, None) == 403
