@@ -96,7 +96,9 @@ def serve(roots: Sequence[str | Path], *, host: str = "127.0.0.1", port: int = 8
     allowed = None if is_loopback(host) else ["*"]
     hub = LiveHub(token=token)
     app = create_app(roots, live=hub, live_port=live_port, allowed_hosts=allowed)
-    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on")
+    # an open /api/live stream never ends by itself: give it 1 s at shutdown, then close it
+    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="on",
+                            timeout_graceful_shutdown=1)
     server = uvicorn.Server(config)
     bound = sock.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host

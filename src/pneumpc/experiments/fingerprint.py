@@ -32,7 +32,7 @@ RESULT_SHAPING: tuple[str, ...] = (
 #: so that every part of the package is classified (a test checks it: a new folder needs a decision)
 NOT_RESULT_SHAPING: tuple[str, ...] = (
     "_numba_cache.py", "runs/figures.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
-    "cli/",
+    "dashboard/", "cli/",
 )
 
 
