@@ -4,7 +4,8 @@
     < control 3 < diagnosis 4 (fault detection, SPEC 20) < closedloop/loop 5 < experiments 6
     (what an experiment is: config, variants, registry, trajectory, metrics, fidelity, build,
     fingerprint) < runs 7 (the run-folder writer) < report 8 (the reproduction report)
-    < studies/bench/rig/gym/ident 9 < cli 10
+    < studies/bench/rig/gym/ident 9 < dashboard 10 (the web app; reads run folders, receives
+    rig.live's datagrams) < cli 11
 
 A module never imports one of a higher layer, at module level or inside a
 function. Read with :mod:`ast` (nothing is imported), so a lazy import
@@ -35,12 +36,13 @@ LAYERS: dict[str, int] = {
     "runs": 7,
     "report": 8,
     "studies": 9, "bench": 9, "rig": 9, "gym": 9, "ident": 9,
-    "cli": 10,
+    "dashboard": 10,
+    "cli": 11,
 }
 #: the rule of issue 13 stated outright: these never import those
 LOWER = ("models", "plant", "control")
 HIGHER = ("diagnosis", "closedloop", "loop", "experiments", "runs", "report", "studies", "bench", "rig",
-          "gym", "ident", "cli")
+          "gym", "ident", "dashboard", "cli")
 
 
 def _module_name(path: Path) -> list[str]:

@@ -87,9 +87,20 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
               help="Fault detector reaction (alarm, degrade, safe), e.g. stuck-open:EV1=safe "
                    "(defaults: docs/diagnosis.md). Repeatable.")
 @click.option("--no-diagnosis", is_flag=True, help="Run without the fault detector (SPEC 20).")
+@click.option("--live", is_flag=True,
+              help="Serve the dashboard's live page while the run goes (SPEC 18; needs the dashboard "
+                   "extra). The loop never waits for it: samples it cannot take are dropped.")
+@click.option("--live-host", default="127.0.0.1", show_default=True,
+              help="Address of the live dashboard. Anything but loopback lets whoever reaches it watch "
+                   "the run and read the results beside --out.")
+@click.option("--live-port", type=int, default=8050, show_default=True,
+              help="HTTP port of the live dashboard (0: any free port).")
+@click.option("--allow-stop", is_flag=True,
+              help="With --live: a stop button (outputs off, the run ends, its record kept), guarded by "
+                   "a token printed at start.")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
         sets: tuple[str, ...], force: bool, csv: bool, reactions: tuple[str, ...],
-        no_diagnosis: bool) -> None:
+        no_diagnosis: bool, live: bool, live_host: str, live_port: int, allow_stop: bool) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
     from pneumpc.diagnosis import parse_reactions
@@ -103,9 +114,14 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     fl = parse_faults(faults, cfg.circuit)
     if duration is not None and not duration > 0:
         raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")
+    if allow_stop and not live:
+        raise PneumpcInputError("--allow-stop needs --live (the stop button is on the live page)")
     react = parse_reactions(reactions)
     io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
     prepare_run_dir(out, force=force)
+    child = publisher = None
+    if live:
+        child, publisher = _start_live(cfg, io_spec, out, live_host, live_port, allow_stop)
 
     def on_alarm(a) -> None:  # the status line of a fault (SPEC 20)
         click.echo(f"  ALARM t = {a.t_s:.2f} s: {a.kind}:{a.target} ({a.residual} residual, "
@@ -114,11 +130,19 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     try:
         with _sigterm_as_interrupt():
             r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl,
-                           diagnosis=not no_diagnosis, reactions=react, on_alarm=on_alarm)
+                           diagnosis=not no_diagnosis, reactions=react, on_alarm=on_alarm,
+                           live=publisher)
+        if publisher is not None:
+            publisher.last_end = {"status": r.status, "reason": r.reason}
     except KeyboardInterrupt:
         click.echo(f"interrupted: outputs off; the samples so far are in {out}/timeseries.parquet",
                    err=True)
+        if publisher is not None:
+            publisher.last_end = {"status": "incomplete", "reason": "interrupted"}
         raise
+    finally:
+        if child is not None:
+            _stop_live(child, publisher)
     m = r.metrics
     if "rmse_mm" in m:
         for line in _summary(m):
@@ -132,9 +156,53 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     if al is not None:
         click.echo("  alarms: " + ("none" if not al else "; ".join(
             f"{a['kind']}:{a['target']} at {a['t_s']:.2f} s -> {a['action']}" for a in al)))
+    if publisher is not None:
+        lv = m.get("live", {})
+        click.echo(f"  live: {lv.get('sent', 0)} datagrams sent, {lv.get('dropped', 0)} dropped")
     click.echo(f"wrote {out} ({r.status}{': ' + r.reason if r.reason else ''})")
     if r.status != "complete":
         sys.exit(1)
+
+
+def _start_live(cfg, io_spec: str, out: Path, host: str, port: int, allow_stop: bool):
+    """The live dashboard in its own process (D-W2) and the loop's publisher to it."""
+    import secrets
+
+    from pneumpc.errors import PneumpcInputError
+
+    try:
+        import starlette  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError as exc:
+        raise PneumpcInputError(f"--live needs the 'dashboard' extra ({exc.name} is missing): "
+                                "pip install 'pneumpc[dashboard]'") from None
+    from pneumpc.dashboard.server import is_loopback, start_child
+    from pneumpc.rig.live import LivePublisher
+
+    if not is_loopback(host):
+        click.echo(f"warning: binding {host}: anyone who can reach {host} can watch this run and read "
+                   f"the runs beside {out}", err=True)
+    token = secrets.token_urlsafe(16) if allow_stop else None
+    child = start_child([Path(out).resolve().parent], host=host, port=port, token=token)
+    pub = LivePublisher(child.live_port, token=token)
+    pub.info(experiment=cfg.name, circuit=cfg.circuit, io=io_spec, out=str(out),
+             Ts=float(cfg.params.timing.Ts), allow_stop=allow_stop)
+    if token:
+        click.echo(f"stop token: {token}")
+    click.echo(f"live dashboard: {child.url}#/live")
+    return child, pub
+
+
+def _stop_live(child, pub) -> None:
+    """Tell the page how the run ended, give it a moment to show it, end the server."""
+    import time
+
+    if pub is not None:
+        time.sleep(0.3)                 # the last samples first
+        pub.end(**(pub.last_end or {"status": "ended", "reason": ""}))
+        time.sleep(1.0)
+        pub.close()
+    child.stop()
 
 
 @rig.command("faults")
