@@ -241,12 +241,19 @@ def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
 def run_alarms(cfg: ExperimentConfig, df: pd.DataFrame) -> tuple[list[dict[str, Any]] | None, str]:
     """``(alarms, error)``: the fault detector of SPEC 20 replayed over a run's readings and
     commands (equal to the live detector where it took no degrade or safe reaction, D-DG2);
-    ``(None, why)`` if the packaged thresholds do not cover the circuit."""
+    ``(None, why)`` if the packaged thresholds do not cover the circuit or the record cannot be
+    replayed (a partial record); the metrics are written either way."""
+    need = ("y_m", "pa_Pa", "pb_Pa", "mode")
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        return None, f"the record lacks {', '.join(missing)}: no fault detection replayed"
     try:
         al = replay_alarms(cfg.circuit, {c: df[c].to_numpy() for c in df.columns},
                            params=cfg.params)
     except PneumpcConfigError as exc:
         return None, str(exc)
+    except Exception as exc:  # noqa: BLE001 - the detector's verdict never costs a run its metrics
+        return None, f"fault detection replay failed: {type(exc).__name__}: {exc}"
     return [a.to_dict() for a in al], ""
 
 
