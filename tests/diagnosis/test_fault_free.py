@@ -1,5 +1,6 @@
 """No alarm on the fault-free runs (SPEC 20, issue 19 "Done when"): the fourteen published tests
-with three noise seeds, the campaign's reference experiments and the payload runs at 0.5-2x the nominal mass.
+with three noise seeds, the campaign's reference experiments and the payload runs at 0.5-2x the
+nominal mass (SPEC 14, D-K9).
 
 These are the runs the packaged thresholds were set on (``pneumpc rig calibrate-detector``), so
 the test guards them: it fails when the twin's default reading, the controllers or the detector

@@ -3,7 +3,7 @@
 ``pneumpc rig calibrate-detector --circuit C`` simulates the fault-free
 runs of :func:`fault_free_configs` -- the published tests of the circuit
 (SPEC 6.2, 6.3) with three measurement-noise seeds, the campaign's
-reference experiment, and the payload runs at 0.5-2x nominal (SPEC 14) -- and
+reference experiment, and the payload runs at 0.5-2x the nominal mass (SPEC 14, D-K9) -- and
 writes the thresholds of :mod:`pneumpc.diagnosis.thresholds` from them. Re-run
 it whenever the twin's default reading changes (new plant keys, a
 recalibration): the thresholds follow the plant they were set on.
