@@ -74,7 +74,7 @@ fidelity: $(STAMP)
 # stage 1 the motor from the source's fit table, stage 2 Optuna over the other levers;
 # resumable, writes $(CALIBRATE_OUT)/{motor.csv,trials.parquet,best.toml,ablation.csv}
 CALIBRATE_OUT ?= results-calibrate
-CALIBRATE_TRIALS ?= 90
+CALIBRATE_TRIALS ?= 140
 .PHONY: calibrate
 calibrate: $(STAMP)
 	$(BIN)/pneumpc study calibrate studies/calibrate.toml --out $(CALIBRATE_OUT) \
