@@ -81,6 +81,9 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
               help="Fault to inject (sim: any kind; modbus: sensor and link faults -- inject actuator "
                    "faults with `rig serve --fault`). Repeatable.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="As `pneumpc run --set`. Repeatable.")
+@click.option("--trajectory", "trajectory", metavar="FILE",
+              help="Setpoint profile (CSV t_s,y_m or TOML [trajectory], SPEC 17.1), as `pneumpc run "
+                   "--trajectory`; --duration may shorten it.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
 @click.option("--reaction", "reactions", multiple=True, metavar="KIND[:TARGET]=ACTION",
@@ -100,7 +103,8 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
                    "a token printed at start.")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
         sets: tuple[str, ...], force: bool, csv: bool, reactions: tuple[str, ...],
-        no_diagnosis: bool, live: bool, live_host: str, live_port: int, allow_stop: bool) -> None:
+        no_diagnosis: bool, live: bool, live_host: str, live_port: int, allow_stop: bool,
+        trajectory: str | None = None) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
     from pneumpc.diagnosis import parse_reactions
@@ -110,7 +114,7 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     from pneumpc.rig.io import open_io
     from pneumpc.rig.runner import run_on_rig
 
-    cfg = _resolve(name, None, sets)
+    cfg = _resolve(name, None, sets, trajectory=trajectory)
     fl = parse_faults(faults, cfg.circuit)
     if duration is not None and not duration > 0:
         raise PneumpcInputError(f"--duration {duration!r} must be > 0 s")

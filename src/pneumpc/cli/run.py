@@ -43,8 +43,17 @@ _VARIANT = click.option(
          "the printed models as they stand (docs/fidelity.md). Applied before --config and --set.")
 
 
+_TRAJECTORY = click.option(
+    "--trajectory", "trajectory", metavar="FILE",
+    help="Setpoint profile instead of the standard one (SPEC 17.1): a CSV with columns t_s,y_m or a "
+         "TOML [trajectory] table (docs/trajectories.md); or the name of an example "
+         "(steps, pick-and-place, ...). The run lasts as long as the profile. Same as "
+         "--set trajectory.file=FILE, applied last.")
+
+
 def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
-             params_file: Path | None = None, variant: str | None = None):
+             params_file: Path | None = None, variant: str | None = None,
+             trajectory: str | None = None):
     import dataclasses
 
     from pneumpc.experiments.config import apply_overrides, load_config_file, parse_set_options
@@ -60,6 +69,8 @@ def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
         cfg = load_config_file(cfg, config_file)
     if sets:
         cfg = apply_overrides(cfg, parse_set_options(sets))
+    if trajectory is not None:  # SPEC 17.1; a relative path is the working directory's
+        cfg = apply_overrides(cfg, {"trajectory.file": trajectory})
     return cfg
 
 
@@ -106,9 +117,10 @@ def _summary(m: dict[str, Any]) -> list[str]:
 @click.option("--print-config", is_flag=True, help="Print the resolved configuration as TOML and exit.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @_VARIANT
+@_TRAJECTORY
 def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | None,
         params_file: Path | None, csv: bool, force: bool, print_config: bool, quiet: bool,
-        variant: str | None) -> None:
+        variant: str | None, trajectory: str | None) -> None:
     """Run experiment NAME (PTest1..6, VTest1..6, DPC-long, VC-long, PTest5-Nm5, ...; any case).
 
     Writes OUT/metrics.json, OUT/timeseries.parquet (time series written as the run goes, so an
@@ -118,7 +130,7 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     from pneumpc.errors import PneumpcInputError
     from pneumpc.experiments.config import config_to_toml
 
-    cfg = _resolve(name, config_file, sets, params_file, variant)
+    cfg = _resolve(name, config_file, sets, params_file, variant, trajectory)
     if print_config:
         click.echo(config_to_toml(cfg), nl=False)
         return

@@ -14,8 +14,10 @@ The one place that knows which classes an :class:`ExperimentConfig` maps to:
   never state);
 * VC: :class:`pneumpc.control.TankSupervisor` with ``cfg.params.tank``
   (pre-charge, then the 150/200 kPa hysteresis during tracking);
-* setpoint: :func:`pneumpc.experiments.trajectory.standard_setpoint` with
-  ``cfg.n_patterns`` and ``cfg.idle_s`` (idle gaps, SPEC 9).
+* setpoint (:func:`setpoint_of`): :func:`pneumpc.experiments.trajectory.standard_setpoint`
+  with ``cfg.n_patterns`` and ``cfg.idle_s`` (idle gaps, SPEC 9), or the
+  user profile of ``trajectory.file`` (:meth:`pneumpc.experiments.profile.Profile.setpoint`,
+  SPEC 17.1), previewed by the controllers the same way.
 
 The record has ``cfg.n_steps = duration / Ts + 1`` samples, so it includes
 the sample at the end of the last working cycle (t = 7.5 s for the short
@@ -29,7 +31,22 @@ from typing import Any, Callable
 from pneumpc.experiments.config import ExperimentConfig, controller_kind
 from pneumpc.experiments.trajectory import standard_setpoint
 
-__all__ = ["build_closed_loop", "make_parts", "make_rig"]
+__all__ = ["build_closed_loop", "make_parts", "make_rig", "setpoint_of"]
+
+
+def setpoint_of(cfg: ExperimentConfig) -> Callable[[Any], Any]:
+    """``yd(t)`` [m] of ``cfg``, vectorised over an array of times [s]: the standard setpoint
+    (SPEC 6.1) or the profile of ``trajectory.file`` (SPEC 17.1)."""
+    profile = cfg.profile
+    if profile is not None:
+        return profile.setpoint
+    n = cfg.n_patterns
+    idle = cfg.idle_s
+
+    def setpoint(t: Any) -> Any:
+        return standard_setpoint(t, n, idle)
+
+    return setpoint
 
 
 def make_rig(cfg: ExperimentConfig) -> tuple[Any, Any]:
@@ -63,13 +80,7 @@ def make_parts(cfg: ExperimentConfig) -> tuple[Any, Any, Any, Callable[[Any], An
 
         base_cls = SlidingModeController if kind == "smc" else PIDPWMController
         controller = base_cls(cfg.controller, cfg.model_params, cfg.circuit)
-    n = cfg.n_patterns
-    idle = cfg.idle_s
-
-    def setpoint(t: Any) -> Any:
-        return standard_setpoint(t, n, idle)
-
-    return plant, controller, supervisor, setpoint
+    return plant, controller, supervisor, setpoint_of(cfg)
 
 
 def build_closed_loop(cfg: ExperimentConfig, *, on_sample: Callable[[dict], None] | None = None,

@@ -34,7 +34,14 @@ Keys (see :func:`allowed_keys`):
 * ``model.*``: the same dotted keys as ``params.*``, applied to the
   controller's prediction model only (SPEC 10.2): ``model.pumps.A.arx.a``
   changes what the controller predicts, not the rig;
-* ``metrics.*``: :class:`pneumpc.experiments.metrics.MetricRules` fields.
+* ``metrics.*``: :class:`pneumpc.experiments.metrics.MetricRules` fields;
+* ``trajectory.file``: a setpoint profile (CSV ``t_s,y_m`` or TOML
+  ``[trajectory]``, SPEC 17.1; :mod:`pneumpc.experiments.profile`) instead
+  of the standard setpoint; the duration follows the file. A relative path
+  resolves against the folder of the configuration file that sets it, else
+  the working directory; the configuration records the absolute path and
+  ``trajectory.sha256``, the hash of the file's content (a recorded hash
+  that no longer matches the file is an error).
 
 Values are TOML literals (``2.0``, ``true``, ``"hold"``, ``[1, 2]``). An
 unknown key or an impossible value raises
@@ -59,6 +66,7 @@ from pneumpc.control.smc import SMCConfig
 from pneumpc.control.mpc import MPCConfig  # SPEC 19 (issue 20)
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
+from pneumpc.experiments.profile import Profile, check_trajectory, load_profile, resolve_trajectory_path
 from pneumpc.experiments.trajectory import trajectory_duration
 from pneumpc.experiments.variants import READINGS, VARIANT_KEYS, VARIANTS
 from pneumpc.loop import n_samples
@@ -81,10 +89,13 @@ __all__ = [
     "allowed_keys",
     "CONTROLLER_KINDS",
     "controller_kind",
+    "TrajectoryOptions",
 ]
 
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
-SECTIONS = ("controller", "plant", "params", "model", "metrics")
+SECTIONS = ("controller", "plant", "params", "model", "metrics", "trajectory")
+#: the trajectory keys, applied after every other key of one call (the stroke check needs the params)
+TRAJECTORY_KEYS = ("trajectory.file", "trajectory.sha256")
 
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
@@ -100,6 +111,30 @@ def controller_kind(controller: Any) -> str:
     raise PneumpcConfigError(
         f"controller must be one of {', '.join(c.__name__ for c in CONTROLLER_KINDS.values())}, "
         f"got {type(controller).__name__}")
+
+
+@dataclass(frozen=True)
+class TrajectoryOptions:
+    """A user setpoint trajectory (SPEC 17.1); the default (no file) is the standard one of SPEC 6.1.
+
+    Attributes
+    ----------
+    file : str or None
+        Absolute path of a CSV (``t_s,y_m``) or TOML (``[trajectory]``)
+        setpoint profile [-]; None: the standard trajectory (``n_patterns``,
+        ``idle_s``). Set with ``--trajectory FILE`` or ``trajectory.file``; a
+        relative path resolves against the configuration file's folder, else
+        the working directory; a bare name (``pick-and-place``) finds a
+        packaged example. With a file, ``n_patterns`` and ``idle_s`` do not
+        apply: the duration is the file's.
+    sha256 : str or None
+        SHA-256 of the file's content [-], recorded when the file is read; it
+        enters the run fingerprint, so a changed file is a different run.
+        Setting it checks the file still has that content.
+    """
+
+    file: str | None = None
+    sha256: str | None = None
 
 
 @dataclass(frozen=True)
@@ -143,6 +178,9 @@ class ExperimentConfig:
         duty cycles; 0 = the standard trajectory). At most 3600 s.
     overrides : tuple of str
         The ``KEY=VALUE`` changes applied to the registry entry, in order.
+    trajectory : TrajectoryOptions
+        A user setpoint profile (``trajectory.file``, SPEC 17.1); by default
+        none: the standard trajectory.
     """
 
     name: str
@@ -160,6 +198,7 @@ class ExperimentConfig:
     long: bool = False
     idle_s: float = 0.0
     overrides: tuple[str, ...] = ()
+    trajectory: TrajectoryOptions = field(default_factory=TrajectoryOptions)
 
     def __post_init__(self) -> None:
         if self.circuit not in ("DPC", "VC"):
@@ -185,6 +224,14 @@ class ExperimentConfig:
         check = getattr(self.controller, "check_timing", None)
         if check is not None:  # e.g. a PWM period that is not a whole number of samples
             check(self.params.timing.Ts)
+        if self.trajectory.file is not None:  # SPEC 17.1: every setpoint inside the stroke
+            if self.idle_s:
+                raise PneumpcConfigError(
+                    f"idle_s = {self.idle_s!r} applies to the standard trajectory only; with "
+                    f"trajectory.file = {self.trajectory.file!r} put the idle time in the file "
+                    "(a hold segment) and leave idle_s = 0")
+            g = self.params.geometry
+            check_trajectory(self.profile, g.y_min, g.y_max)
 
     @property
     def model_params(self) -> SystemParams:
@@ -192,8 +239,21 @@ class ExperimentConfig:
         return with_overrides(self.params, dict(self.model)) if self.model else self.params
 
     @property
+    def profile(self) -> Profile | None:
+        """The user setpoint profile of ``trajectory.file`` (SPEC 17.1), None for the standard one.
+
+        Read from the recorded path and checked against the recorded hash (a changed file raises
+        :class:`~pneumpc.errors.PneumpcConfigError`); parsed once per process and content.
+        """
+        if self.trajectory.file is None:
+            return None
+        return load_profile(self.trajectory.file, self.trajectory.sha256)
+
+    @property
     def duration_s(self) -> float:
-        """Tracking duration [s]."""
+        """Tracking duration [s]: the standard trajectory's, or the profile's (``trajectory.file``)."""
+        if self.trajectory.file is not None:
+            return self.profile.duration_s
         return trajectory_duration(self.n_patterns, self.idle_s)
 
     @property
@@ -269,6 +329,7 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     keys += ["controller.kind"] + [f"controller.{f.name}" for f in fields(cfg.controller)]
     keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
     keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
+    keys += [f"trajectory.{f.name}" for f in fields(cfg.trajectory)]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
@@ -307,6 +368,8 @@ def _apply_one(cfg: ExperimentConfig, key: str, value: Any) -> ExperimentConfig:
         return dataclasses.replace(cfg, model=model)
     if len(parts) != 2:
         raise PneumpcConfigError(f"unknown key {key!r}; {head} keys have one level: {head}.NAME")
+    if head == "trajectory":
+        return _apply_trajectory(cfg, parts[1], value, key)
     if head == "controller" and parts[1] == "kind":
         if not isinstance(value, str) or value not in CONTROLLER_KINDS:
             raise PneumpcConfigError(
@@ -317,6 +380,32 @@ def _apply_one(cfg: ExperimentConfig, key: str, value: Any) -> ExperimentConfig:
         return dataclasses.replace(cfg, controller=CONTROLLER_KINDS[value]())
     new = _replace_leaf(getattr(cfg, head), parts[1], value, key, head)
     return dataclasses.replace(cfg, **{head: new})
+
+
+def _apply_trajectory(cfg: ExperimentConfig, name: str, value: Any, key: str) -> ExperimentConfig:
+    """``trajectory.file`` (read, hashed, checked) or ``trajectory.sha256`` (checked), SPEC 17.1."""
+    if name == "file":
+        if value is None or value == "":
+            return dataclasses.replace(cfg, trajectory=TrajectoryOptions())
+        if not isinstance(value, str):
+            raise PneumpcConfigError(f"{key} = {value!r} must be a path string, e.g. "
+                                     "trajectory.file = \"trajectories/steps.csv\"")
+        path = resolve_trajectory_path(value)
+        prof = load_profile(path)
+        return dataclasses.replace(cfg, trajectory=TrajectoryOptions(str(path), prof.sha256))
+    if name == "sha256":
+        cur = cfg.trajectory
+        if value is None or value == "":
+            return cfg
+        if cur.file is None:
+            raise PneumpcConfigError(f"{key} = {value!r} needs trajectory.file: set the file first")
+        if not isinstance(value, str) or value != cur.sha256:
+            raise PneumpcConfigError(
+                f"trajectory file {cur.file!r} has changed since this configuration was written "
+                f"(recorded sha256 {str(value)[:12]}..., the file now has {str(cur.sha256)[:12]}...); "
+                "restore the file, or remove the trajectory.sha256 line to use the new content")
+        return cfg
+    raise PneumpcConfigError(f"unknown key {key!r}; allowed keys under 'trajectory': file, sha256")
 
 
 def _freeze(value: Any) -> Any:
@@ -338,6 +427,9 @@ def apply_overrides(cfg: ExperimentConfig, overrides: Mapping[str, Any]) -> Expe
     items.sort(key=lambda kv: str(kv[0]).strip() != "variant")  # stable: variant first
     # then the controller kind, so its fields validate against the chosen kind's dataclass
     items.sort(key=lambda kv: str(kv[0]).strip() not in ("variant", "controller.kind"))
+    # the trajectory last (its stroke check needs the final params), the file before its hash
+    items.sort(key=lambda kv: (TRAJECTORY_KEYS.index(str(kv[0]).strip()) + 1
+                               if str(kv[0]).strip() in TRAJECTORY_KEYS else 0))
     for key, raw in items:
         if str(key).strip() == "variant":
             value = _parse_literal(raw) if isinstance(raw, str) else raw
@@ -459,6 +551,9 @@ def load_config_file(cfg: ExperimentConfig, path: str | Path) -> ExperimentConfi
     if circuit is not None and str(circuit).upper() != cfg.circuit:
         raise PneumpcConfigError(f"config file {str(p)!r} is for circuit {circuit!r}, {cfg.name} is {cfg.circuit}")
     flat = {k: v for k, v in _flatten({k: v for k, v in data.items() if k not in _INFO_KEYS}).items()}
+    tf = flat.get("trajectory.file")
+    if isinstance(tf, str) and tf and not Path(tf).expanduser().is_absolute():
+        flat["trajectory.file"] = str(resolve_trajectory_path(tf, p.parent))  # SPEC 17.1: the file's folder
     return apply_overrides(cfg, flat)
 
 
@@ -480,6 +575,9 @@ def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
         "metrics": params_to_dict(cfg.metrics),
         "params": params_to_dict(cfg.params),
         "model": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.model},
+        # only with a user trajectory: the standard runs' records stay as they were
+        **({"trajectory": {"file": cfg.trajectory.file, "sha256": cfg.trajectory.sha256}}
+           if cfg.trajectory.file is not None else {}),
     }
 
 

@@ -488,7 +488,7 @@ def replenishments(
 
 def energy_by_cycle_J(
     t: np.ndarray, e_system: np.ndarray, n_patterns: int, offset_J: float = 0.0,
-    idle_s: float = 0.0,
+    idle_s: float = 0.0, ends_s: Sequence[float] | None = None,
 ) -> list[float]:
     """Cumulative system energy after each completed working cycle [J].
 
@@ -496,12 +496,13 @@ def energy_by_cycle_J(
     gaps (a cycle is a pattern and the gap after it, SPEC 9); the value is
     the cumulative energy at the last sample not after that instant, plus
     ``offset_J`` (the VC tank pre-charge). Cycles that end after the record
-    are left out.
+    are left out. ``ends_s`` [s], if given, are the cycle ends instead (a user
+    profile's repetitions, SPEC 17.1).
     """
     t = np.asarray(t, float)
     e = np.asarray(e_system, float)
     out = []
-    for tc in cycle_end_times(n_patterns, idle_s):
+    for tc in (cycle_end_times(n_patterns, idle_s) if ends_s is None else ends_s):
         if tc > t[-1] + _EPS_T:
             break
         out.append(float(e[_idx_at_or_before(t, tc)] + offset_J))
@@ -555,6 +556,7 @@ def compute_metrics(
     rules: MetricRules = MetricRules(),
     Ts: float | None = None,
     idle_s: float = 0.0,
+    profile: Any = None,
 ) -> dict[str, Any]:
     """Every metric of SPEC 7 for one run, keyed as ``metrics.json`` (SPEC 10.3).
 
@@ -586,6 +588,13 @@ def compute_metrics(
     idle_s : float
         Idle gap after each pattern [s] (SPEC 9; the run's ``idle_s`` key):
         the moves, their SSE windows and the cycle ends follow the gaps.
+    profile : Profile, optional
+        A user setpoint profile (``trajectory.file``, SPEC 17.1;
+        :class:`pneumpc.experiments.profile.Profile`): the moves and SSE
+        windows are its dwells' (:meth:`~pneumpc.experiments.profile.Profile.moves`),
+        the working cycles its repetitions (a CSV profile is one cycle), and
+        ``n_patterns`` / ``idle_s`` are not used; metrics.json gets a
+        ``trajectory`` entry (file, hash, dwells, cycles).
 
     Returns
     -------
@@ -597,18 +606,27 @@ def compute_metrics(
     t = _col(data, "t_s").astype(float)
     if t.size < 2:
         raise PneumpcInputError("time series has fewer than two samples; nothing to evaluate")
+    ends = None if profile is None else [float(x) for x in profile.cycle_end_times()]
+    if profile is not None:
+        n_patterns = len(ends)
     n_cycles = n_patterns
     if upto_cycles is not None:
         n_cycles = min(int(upto_cycles), n_patterns)
-        keep = (t <= cycle_end_times(n_cycles, idle_s)[-1] + _EPS_T if n_cycles > 0
-                else t <= 1.5 + _EPS_T)
+        if profile is not None:
+            ends = ends[:n_cycles]
+            first = profile.moves()
+            keep = (t <= ends[-1] + _EPS_T if n_cycles > 0
+                    else t <= (first[0].dwell_end_s if first else 0.0) + _EPS_T)
+        else:
+            keep = (t <= cycle_end_times(n_cycles, idle_s)[-1] + _EPS_T if n_cycles > 0
+                    else t <= 1.5 + _EPS_T)
         data = {c: _col(data, c)[keep] for c in _columns(data)}
         t = t[keep]
     y = _col(data, "y_m").astype(float)
     yd = _col(data, "yd_m").astype(float)
     mode = _col(data, "mode").astype(int)
     Ts = _nominal_Ts(t) if Ts is None else float(Ts)
-    mv = moves(n_cycles, idle_s)
+    mv = moves(n_cycles, idle_s) if profile is None else profile.moves(upto_s=float(t[-1]))
     sse = sse_analysis(t, y, yd, mode, mv, rules)
     os_ = overshoots_mm(t, y, mv, sse, rules.os_unsettled)
     values = [s.value_mm for s in sse]
@@ -635,8 +653,9 @@ def compute_metrics(
         "msse_mm": float(np.mean(finite)) if finite else None,
         "os_mm": os_,
         "mos_mm": float(np.mean(os_values)) if os_values else None,
-        "start_time_s": start_time_s(t, mode, mv[0].dwell_end_s),
-        "settling_time_s": settling_time_s(t, y, mode, mv[0], rules),
+        # the first move: the step (SPEC 7), or a profile's first move (none: the whole run)
+        "start_time_s": start_time_s(t, mode, mv[0].dwell_end_s if mv else float(t[-1]) + Ts),
+        "settling_time_s": settling_time_s(t, y, mode, mv[0], rules) if mv else None,
         "energy_J": {
             "pump": float(e_pump[-1]) + extra_init,
             "valve": float(e_valve[-1]),
@@ -646,7 +665,7 @@ def compute_metrics(
         "solve_time_ms": solve_time_stats(solve),
         "sdsse_mm": population_std(values),
         "energy_by_cycle_J": energy_by_cycle_J(
-            t, e_sys, n_cycles, float(init_energy_J) if circuit == "VC" else 0.0, idle_s
+            t, e_sys, n_cycles, float(init_energy_J) if circuit == "VC" else 0.0, idle_s, ends
         ),
         # extras
         "switches_per_s": switches / duration,
@@ -673,6 +692,14 @@ def compute_metrics(
             "creep_speed_max_m_s": rules.creep_speed_max_m_s,
         },
     }
+    if profile is not None:  # SPEC 17.1: what the dwells and cycles were
+        out["trajectory"] = {
+            "file": profile.source, "sha256": profile.sha256, "duration_s": profile.duration_s,
+            "cycles": int(profile.n_cycles), "cycle_period_s": profile.cycle_period_s,
+            "dwells_s": [[a, b] for a, b, _ in profile.dwells()],
+            "moves": [{"kind": m.kind, "start_s": m.start_s, "dwell_end_s": m.dwell_end_s,
+                       "from_m": m.from_m, "to_m": m.to_m} for m in mv],
+        }
     if circuit == "VC":
         pt = _col(data, "pt_Pa").astype(float)
         pump_on = _col(data, "pump_on").astype(int)

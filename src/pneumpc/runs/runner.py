@@ -226,6 +226,7 @@ def run_metrics(cfg: ExperimentConfig, df: pd.DataFrame, result: Any = None,
         rules=cfg.metrics,
         Ts=float(cfg.params.timing.Ts),
         idle_s=cfg.idle_s,
+        profile=cfg.profile,  # SPEC 17.1: a user trajectory's dwells and cycles
     )
     m["long"] = cfg.long
     m["description"] = cfg.description
