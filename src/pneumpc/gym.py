@@ -17,7 +17,10 @@ circuit's (done in :meth:`PneumaticEnv.reset`, then S_p each sample).
 * **episode** -- the standard trajectory of SPEC 6.1 (``trajectory=
   "standard"``, ``n_patterns`` cycloids) or a seeded random staircase of
   setpoints (``"random"``: a new level every 1.5 s, uniform within the stops
-  less 10 mm); truncated after the last sample.
+  less 10 mm), or a user profile: ``trajectory=`` the path of a CSV
+  (``t_s,y_m``) or TOML (``[trajectory]``) file, or an example's name
+  (SPEC 17.1, docs/trajectories.md; the episode lasts as long as the
+  profile); truncated after the last sample.
 
 ``info`` holds the mode and pump switch commanded, the true position and the
 energies.
@@ -26,6 +29,7 @@ energies.
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -33,7 +37,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pneumpc.errors import SimulationError
-from pneumpc.experiments.build import make_rig
+from pneumpc.experiments.build import make_rig, setpoint_of
 from pneumpc.loop import ControlLoop, HoldController, n_samples
 
 __all__ = ["PneumaticEnv", "ENV_IDS", "OBS_NAMES"]
@@ -53,7 +57,9 @@ class PneumaticEnv(gym.Env):
     experiment : str, optional
         Registry experiment whose rig parameters and plant options are used
         (default PTest5-Nm5 / VTest6).
-    trajectory : {"standard", "random"}
+    trajectory : {"standard", "random"} or path
+        The episode's setpoint; any other string (or a ``Path``) is a
+        trajectory file, as ``pneumpc run --trajectory`` (SPEC 17.1).
     n_patterns : int
         Cycloidal patterns of the standard trajectory (2: the 7.5 s test).
     duration_s : float
@@ -65,7 +71,7 @@ class PneumaticEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, circuit: str = "DPC", experiment: str | None = None,
-                 trajectory: str = "standard", n_patterns: int = 2, duration_s: float = 7.5,
+                 trajectory: Any = "standard", n_patterns: int = 2, duration_s: float = 7.5,
                  energy_weight: float = 0.1) -> None:
         from pneumpc.errors import PneumpcInputError
         from pneumpc.experiments.config import apply_overrides
@@ -73,13 +79,17 @@ class PneumaticEnv(gym.Env):
 
         if circuit not in ("DPC", "VC"):
             raise PneumpcInputError(f"circuit = {circuit!r} must be 'DPC' or 'VC'")
-        if trajectory not in ("standard", "random"):
-            raise PneumpcInputError(f"trajectory = {trajectory!r} must be 'standard' or 'random'")
+        if not isinstance(trajectory, (str, os.PathLike)) or trajectory == "":
+            raise PneumpcInputError(f"trajectory = {trajectory!r} must be 'standard', 'random' or "
+                                    "the path of a trajectory file (CSV t_s,y_m or TOML)")
         cfg = get_experiment(experiment or _REFERENCE[circuit])
         if cfg.circuit != circuit:
             raise PneumpcInputError(f"experiment {cfg.name} is {cfg.circuit}, not {circuit}")
         if trajectory == "standard" and n_patterns != cfg.n_patterns:
             cfg = apply_overrides(cfg, {"n_patterns": n_patterns})
+        if trajectory not in ("standard", "random"):  # a user profile (SPEC 17.1)
+            cfg = apply_overrides(cfg, {"trajectory.file": os.fspath(trajectory)})
+            trajectory = "file"
         self.cfg = cfg
         self.circuit = circuit
         self.trajectory = trajectory
@@ -100,11 +110,8 @@ class PneumaticEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _setpoint(self) -> tuple[Any, int]:
-        if self.trajectory == "standard":
-            from pneumpc.experiments.trajectory import standard_setpoint
-
-            n = self.cfg.n_patterns
-            return (lambda t: standard_setpoint(t, n)), self.cfg.n_steps
+        if self.trajectory in ("standard", "file"):
+            return setpoint_of(self.cfg), self.cfg.n_steps
         g = self.cfg.params.geometry
         n_steps = n_samples(self.duration_s, self.Ts)
         per = int(round(1.5 / self.Ts))

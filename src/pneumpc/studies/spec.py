@@ -163,6 +163,24 @@ def _try(cfg: Any, overrides: Mapping[str, Any], where: str) -> Any:
         raise PneumpcConfigError(f"{where}: {exc}") from None
 
 
+def _trajectory_paths(section: Mapping[str, Any], base: Path) -> dict[str, Any]:
+    """``section`` with a relative ``trajectory.file`` (a value or a grid's list of values)
+    resolved against the study file's folder ``base`` (SPEC 17.1), as ``--config`` does."""
+    from pneumpc.experiments.profile import resolve_trajectory_path
+
+    out = dict(section)
+    v = out.get("trajectory.file")
+
+    def one(x: Any) -> Any:
+        return str(resolve_trajectory_path(x, base)) if isinstance(x, str) and x else x
+
+    if isinstance(v, list):
+        out["trajectory.file"] = [one(x) for x in v]
+    elif v is not None:
+        out["trajectory.file"] = one(v)
+    return out
+
+
 def _number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -207,6 +225,8 @@ def load_study(path: str | Path) -> StudySpec:
     for sec, val in (("set", fixed), ("grid", grid), ("sample", sample)):
         if not isinstance(val, dict):
             raise PneumpcConfigError(f"{where}: [{sec}] must be a table of \"KEY\" = VALUE")
+    base_dir = Path(path).resolve().parent  # a relative trajectory file is the study file's
+    fixed, grid = _trajectory_paths(fixed, base_dir), _trajectory_paths(grid, base_dir)
     n = sample.pop("n", 0 if not sample else None)
     seed = sample.pop("seed", 0)
     if sample and n is None:
@@ -284,6 +304,7 @@ def load_tune(path: str | Path) -> TuneSpec:
     fixed = data.get("set", {})
     if not isinstance(fixed, dict):
         raise PneumpcConfigError(f"{where}: [set] must be a table of \"KEY\" = VALUE")
+    fixed = _trajectory_paths(fixed, Path(path).resolve().parent)  # SPEC 17.1
     seed = data.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise PneumpcConfigError(f"{where}: seed = {seed!r} must be an integer >= 0")
