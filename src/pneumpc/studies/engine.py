@@ -141,7 +141,9 @@ def warm_numba(cfgs: Sequence[Any]) -> float:
             continue
         seen.add(key)
         try:
-            simulate_experiment(apply_overrides(cfg, {"n_patterns": 0}))
+            # the 1.5 s standard step compiles what any setpoint needs (a trajectory file would
+            # run its whole length here, SPEC 17.1)
+            simulate_experiment(apply_overrides(cfg, {"n_patterns": 0, "trajectory.file": ""}))
         except Exception:  # noqa: BLE001 - the real run will record the error
             pass
     return time.perf_counter() - t0
