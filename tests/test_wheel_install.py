@@ -94,6 +94,9 @@ def test_wheel_ships_the_package_data(installed):
     assert "pneumpc/data/short_tests.csv" in names
     assert "pneumpc/py.typed" in names
     assert "pneumpc/data/__init__.py" in names
+    # the example trajectories, found by name (`--trajectory pick-and-place`, SPEC 17.1, D-T5)
+    for f in ("steps.csv", "pick-and-place.toml", "standard.toml"):
+        assert f"pneumpc/data/trajectories/{f}" in names, f
     # the dashboard's page and vendored uPlot (SPEC 18: offline, nothing from a CDN)
     for f in ("index.html", "app.js", "style.css", "uPlot.iife.min.js", "uPlot.min.css", "uPlot.LICENSE"):
         assert f"pneumpc/dashboard/static/{f}" in names, f

@@ -122,6 +122,29 @@ def test_the_standard_trajectory_as_a_profile_is_the_standard():
     assert p.moves() == moves(2) and p.duration_s == 7.5
 
 
+@pytest.mark.parametrize("n,idle", [(2, 0.0), (0, 0.0), (5, 0.0), (3, 2.0)])
+def test_standard_profile_is_the_standard_trajectory(n, idle):
+    from pneumpc.experiments.profile import standard_profile
+    from pneumpc.experiments.trajectory import trajectory_duration
+
+    p = standard_profile(n, idle)
+    t = np.arange(0, int(trajectory_duration(n, idle) / 0.01) + 20) * 0.01
+    diff = np.max(np.abs(p.setpoint(t) - standard_setpoint(t, n, idle)))
+    assert diff == 0.0 if idle == 0.0 else diff < 1e-12
+    assert p.duration_s == pytest.approx(trajectory_duration(n, idle))
+    got, want = p.moves(), moves(n, idle)
+    assert [(m.kind, m.from_m, m.to_m) for m in got] == [(m.kind, m.from_m, m.to_m) for m in want]
+    assert np.allclose([[m.start_s, m.motion_end_s] for m in got],
+                       [[m.start_s, m.motion_end_s] for m in want], atol=1e-9)
+    # with idle gaps a fall's dwell runs on through the gap (constant setpoint, D-T3), so only
+    # the standard test without gaps has the same dwell ends
+    if idle == 0.0:
+        assert got == want
+    if n:  # the cycloids reach 100 mm
+        with pytest.raises(PneumpcConfigError, match="stroke"):
+            check_trajectory(p, 0.0, 0.09)
+
+
 def test_dwells_need_half_a_second_and_moves_join_them():
     seg = ('{kind = "hold", duration_s = 0.3}, {kind = "step", to_m = 0.04}, '
            '{kind = "hold", duration_s = 0.4}, '            # too short: no dwell, no move

@@ -29,9 +29,18 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from pneumpc.experiments.config import ExperimentConfig, controller_kind
+from pneumpc.experiments.profile import Profile, standard_profile
 from pneumpc.experiments.trajectory import standard_setpoint
 
-__all__ = ["build_closed_loop", "make_parts", "make_rig", "setpoint_of"]
+__all__ = ["build_closed_loop", "make_parts", "make_rig", "setpoint_of", "profile_of"]
+
+
+def profile_of(cfg: ExperimentConfig) -> Profile:
+    """The run's setpoint as a :class:`~pneumpc.experiments.profile.Profile`: the trajectory
+    file's, or the standard trajectory's (:func:`~pneumpc.experiments.profile.standard_profile`),
+    e.g. to check it against the rig's soft limits (``check_trajectory``) or read its start,
+    SPEC 17.1, 17.2."""
+    return cfg.profile if cfg.profile is not None else standard_profile(cfg.n_patterns, cfg.idle_s)
 
 
 def setpoint_of(cfg: ExperimentConfig) -> Callable[[Any], Any]:

@@ -68,6 +68,7 @@ __all__ = [
     "DWELL_MIN_S",
     "MAX_DURATION_S",
     "resolve_trajectory_path",
+    "standard_profile",
     "example_names",
     "EXAMPLES_DIR",
 ]
@@ -272,6 +273,40 @@ class Profile:
                     f"{what} [{lo_m:g}, {hi_m:g}] m; keep every setpoint within it (or change {what})")
 
 
+def standard_profile(n_patterns: int = 2, idle_s: float = 0.0) -> Profile:
+    """The standard trajectory of SPEC 6.1 as a :class:`Profile` (for checks that need one
+    whatever the run's setpoint, e.g. the rig's soft limits and start position, SPEC 17.2).
+
+    Its setpoint equals :func:`pneumpc.experiments.trajectory.standard_setpoint` (bit for bit
+    without idle gaps, to round-off with them) and its moves are
+    :func:`~pneumpc.experiments.trajectory.moves`' (a test checks both); the runs themselves keep
+    using ``standard_setpoint``.
+
+    Parameters
+    ----------
+    n_patterns : int
+        Cycloidal patterns (>= 0).
+    idle_s : float
+        Idle gap after each pattern [s].
+    """
+    from pneumpc.experiments.trajectory import (
+        CYCLOID_DURATION_S, CYCLOID_HEIGHT_M, DWELL_S, FIRST_DWELL_END_S, STEP_HEIGHT_M, STEP_TIME_S,
+        _check_idle, _check_n)
+
+    n, idle = _check_n(n_patterns), _check_idle(idle_s)
+    lo, hi = STEP_HEIGHT_M, STEP_HEIGHT_M + CYCLOID_HEIGHT_M
+    segs: list[dict[str, Any]] = [
+        {"kind": "hold", "duration_s": STEP_TIME_S}, {"kind": "step", "to_m": lo},
+        {"kind": "hold", "duration_s": FIRST_DWELL_END_S - STEP_TIME_S}]
+    for _ in range(n):
+        segs += [{"kind": "cycloid", "to_m": hi, "duration_s": CYCLOID_DURATION_S},
+                 {"kind": "hold", "duration_s": DWELL_S},
+                 {"kind": "cycloid", "to_m": lo, "duration_s": CYCLOID_DURATION_S},
+                 {"kind": "hold", "duration_s": DWELL_S + idle}]
+    prof = _from_table({"trajectory": {"start_m": 0.0, "segments": segs}}, "")
+    return Profile(**{**prof, "source": "the standard trajectory (SPEC 6.1)"})
+
+
 def check_trajectory(profile: Profile, lo_m: float, hi_m: float,
                      soft_limits_m: Sequence[float] | None = None) -> None:
     """Check every setpoint of ``profile`` against the stroke and, if given, the rig's soft limits.
@@ -465,6 +500,10 @@ def _parse_toml(text: str, source: str) -> dict[str, Any]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise _err(source, f"is not valid TOML: {exc}") from None
+    return _from_table(data, source)
+
+
+def _from_table(data: dict[str, Any], source: str) -> dict[str, Any]:
     tab = data.get("trajectory")
     if not isinstance(tab, dict):
         raise _err(source, "has no [trajectory] table; write [trajectory] with start_m, repeat and "
