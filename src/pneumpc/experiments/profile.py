@@ -359,13 +359,7 @@ def resolve_trajectory_path(value: str | Path, base: str | Path | None = None) -
 
 def file_sha256(path: str | Path) -> str:
     """SHA-256 of the file's bytes (hex); a missing file raises PneumpcConfigError."""
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except FileNotFoundError:
-        raise PneumpcConfigError(f"trajectory file {str(path)!r} does not exist; give the path of a "
-                                 "CSV (t_s,y_m) or TOML ([trajectory]) file") from None
-    except IsADirectoryError:
-        raise PneumpcConfigError(f"trajectory file {str(path)!r} is a folder, not a file") from None
+    return hashlib.sha256(_read_bytes(Path(path))).hexdigest()
 
 
 def load_profile(path: str | Path, sha256: str | None = None) -> Profile:
@@ -402,9 +396,17 @@ def _read_bytes(p: Path) -> bytes:
         raise PneumpcConfigError(f"trajectory file {str(p)!r} is a folder, not a file") from None
 
 
-@functools.lru_cache(maxsize=64)
+_CACHE: dict[tuple[str, str], Profile] = {}
+
+
 def _parse_cached(path: str, sha: str, data: bytes) -> Profile:
-    return parse_profile(data, path, sha)
+    """One parse per path and content in a process (configurations re-check on every change)."""
+    key = (path, sha)
+    if key not in _CACHE:
+        if len(_CACHE) >= 64:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = parse_profile(data, path, sha)
+    return _CACHE[key]
 
 
 def parse_profile(data: bytes | str, source: str = "", sha256: str = "") -> Profile:
