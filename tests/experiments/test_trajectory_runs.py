@@ -206,3 +206,21 @@ def test_gym_env_follows_a_trajectory_file(tmp_path):
     for k in range(1, 40):
         obs, *_ = env.step(0)
         assert obs[6] == pytest.approx(prof.setpoint(k * 0.01), abs=1e-12)
+
+
+def test_the_standard_trajectory_file_scores_as_the_standard_run(tmp_path):
+    """Oracle: the profile path (file -> Profile -> setpoint, moves from dwells) gives the metrics
+    of the standard path (standard_setpoint, moves(2)) on the same plant and controller."""
+    from pneumpc.runs.runner import run_experiment
+
+    base = get_experiment("PTest5")
+    std = run_experiment(base, tmp_path / "std", figures=False).metrics
+    viaf = run_experiment(apply_overrides(base, {"trajectory.file": "standard"}), tmp_path / "file",
+                          figures=False).metrics
+    differ = {"energy_by_cycle_J", "n_patterns", "trajectory", "overrides", "config", "fingerprint",
+              "solve_time_ms", "wall_time_s"}
+    for key in set(std) | set(viaf):
+        if key not in differ:
+            assert viaf.get(key) == std.get(key), key
+    # one cycle (the file) against two patterns: the last cumulative value is the same
+    assert viaf["energy_by_cycle_J"] == std["energy_by_cycle_J"][-1:]
