@@ -239,7 +239,7 @@ def test_setpoints_outside_the_stroke_or_soft_limits_name_the_row(tmp_path):
                                                  r"the stroke"):
         check_trajectory(p, 0.0, 0.12)
     check_trajectory(p, 0.0, 0.2)
-    with pytest.raises(PneumpcConfigError, match=r"row 2 \(line 3\).*soft limits rig.soft_limits_m"):
+    with pytest.raises(PneumpcConfigError, match=r"row 2 \(line 3\).*soft limits \[0, 0.04\] m \(rig.soft_limits_m\)"):
         check_trajectory(p, 0.0, 0.2, soft_limits_m=[0.0, 0.04])
     q = parse_profile(_toml('{kind = "hold", duration_s = 1}, {kind = "cycloid", to_m = -0.01, '
                             'duration_s = 0.5}'), "q.toml")

@@ -264,13 +264,17 @@ class Profile:
         """End of each working cycle [s]: each repetition of a TOML profile; a CSV profile is one cycle."""
         return self.cycle_period_s * np.arange(1, self.n_cycles + 1, dtype=np.float64)
 
-    def check_limits(self, lo_m: float, hi_m: float, what: str) -> None:
-        """Raise :class:`PneumpcConfigError` naming the first row/segment outside ``[lo_m, hi_m]`` [m]."""
+    def check_limits(self, lo_m: float, hi_m: float, what: str, keys: str = "") -> None:
+        """Raise :class:`PneumpcConfigError` naming the first row/segment outside ``[lo_m, hi_m]`` [m].
+
+        ``what`` names the limits ("the stroke"), ``keys`` the configuration keys that set them.
+        """
         for y, w in self.levels():
             if not (lo_m - 1e-12 <= y <= hi_m + 1e-12):
                 raise PneumpcConfigError(
-                    f"trajectory {self.source or '(in memory)'!s}: {w}: setpoint {y:g} m lies outside "
-                    f"{what} [{lo_m:g}, {hi_m:g}] m; keep every setpoint within it (or change {what})")
+                    f"trajectory file {self.source or '(in memory)'!s}: {w}: setpoint {y:g} m lies "
+                    f"outside {what} [{lo_m:g}, {hi_m:g}] m{f' ({keys})' if keys else ''}; keep "
+                    f"every setpoint within it")
 
 
 def standard_profile(n_patterns: int = 2, idle_s: float = 0.0) -> Profile:
@@ -325,10 +329,11 @@ def check_trajectory(profile: Profile, lo_m: float, hi_m: float,
     PneumpcConfigError
         Naming the file, the row (CSV) or segment (TOML), the value and the limits.
     """
-    profile.check_limits(float(lo_m), float(hi_m), "the stroke (params.geometry.y_min, y_max)")
+    profile.check_limits(float(lo_m), float(hi_m), "the stroke",
+                         "params.geometry.y_min .. params.geometry.y_max")
     if soft_limits_m is not None:
         lo, hi = (float(v) for v in soft_limits_m)
-        profile.check_limits(lo, hi, "the soft limits rig.soft_limits_m")
+        profile.check_limits(lo, hi, "the soft limits", "rig.soft_limits_m")
 
 
 def example_names() -> list[str]:
