@@ -2,6 +2,8 @@
 
 * :mod:`~pneumpc.experiments.trajectory` -- the setpoint of SPEC 6.1, its
   moves, dwells and SSE windows;
+* :mod:`~pneumpc.experiments.profile` -- user setpoint trajectories (CSV or
+  TOML files, SPEC 17.1): their setpoint, dwells, moves and checks;
 * :mod:`~pneumpc.experiments.registry` -- PTest1..6, VTest1..6, DPC-long,
   VC-long and the long-horizon variants, by name (``get_experiment``);
 * :mod:`~pneumpc.experiments.config` -- ``ExperimentConfig``, its
