@@ -626,7 +626,7 @@ def compute_metrics(
     yd = _col(data, "yd_m").astype(float)
     mode = _col(data, "mode").astype(int)
     Ts = _nominal_Ts(t) if Ts is None else float(Ts)
-    mv = moves(n_cycles, idle_s) if profile is None else profile.moves(upto_s=float(t[-1]))
+    mv = moves(n_cycles, idle_s) if profile is None else profile.moves()  # SSE: windows in the record
     sse = sse_analysis(t, y, yd, mode, mv, rules)
     os_ = overshoots_mm(t, y, mv, sse, rules.os_unsettled)
     values = [s.value_mm for s in sse]
@@ -697,8 +697,8 @@ def compute_metrics(
             "file": profile.source, "sha256": profile.sha256, "duration_s": profile.duration_s,
             "cycles": int(profile.n_cycles), "cycle_period_s": profile.cycle_period_s,
             "dwells_s": [[a, b] for a, b, _ in profile.dwells()],
-            "moves": [{"kind": m.kind, "start_s": m.start_s, "dwell_end_s": m.dwell_end_s,
-                       "from_m": m.from_m, "to_m": m.to_m} for m in mv],
+            "moves": [{"kind": m.kind, "start_s": m.start_s, "motion_end_s": m.motion_end_s,
+                       "dwell_end_s": m.dwell_end_s, "from_m": m.from_m, "to_m": m.to_m} for m in mv],
         }
     if circuit == "VC":
         pt = _col(data, "pt_Pa").astype(float)
