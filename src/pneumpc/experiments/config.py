@@ -34,7 +34,10 @@ Keys (see :func:`allowed_keys`):
 * ``model.*``: the same dotted keys as ``params.*``, applied to the
   controller's prediction model only (SPEC 10.2): ``model.pumps.A.arx.a``
   changes what the controller predicts, not the rig;
-* ``metrics.*``: :class:`pneumpc.experiments.metrics.MetricRules` fields.
+* ``metrics.*``: :class:`pneumpc.experiments.metrics.MetricRules` fields;
+* ``rig.*``: :class:`pneumpc.experiments.rig_options.RigOptions` fields, a
+  real rig's safety settings (``rig.soft_limits_m``, the start check; SPEC
+  17.2), used by ``pneumpc rig run`` only.
 
 Values are TOML literals (``2.0``, ``true``, ``"hold"``, ``[1, 2]``). An
 unknown key or an impossible value raises
@@ -59,6 +62,7 @@ from pneumpc.control.smc import SMCConfig
 from pneumpc.control.mpc import MPCConfig  # SPEC 19 (issue 20)
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
+from pneumpc.experiments.rig_options import RigOptions  # SPEC 17.2
 from pneumpc.experiments.trajectory import trajectory_duration
 from pneumpc.experiments.variants import READINGS, VARIANT_KEYS, VARIANTS
 from pneumpc.loop import n_samples
@@ -84,7 +88,7 @@ __all__ = [
 ]
 
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
-SECTIONS = ("controller", "plant", "params", "model", "metrics")
+SECTIONS = ("controller", "plant", "params", "model", "metrics", "rig")
 
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
@@ -143,6 +147,11 @@ class ExperimentConfig:
         duty cycles; 0 = the standard trajectory). At most 3600 s.
     overrides : tuple of str
         The ``KEY=VALUE`` changes applied to the registry entry, in order.
+    rig : RigOptions
+        A real rig's safety settings for ``pneumpc rig run`` (SPEC 17.2):
+        ``soft_limits_m`` [m], ``start_check``, ``start_tolerance_m`` [m],
+        ``move_speed_m_s`` [m/s], ``move_timeout_s`` [s]. The defaults (no
+        soft limits) change no run.
     """
 
     name: str
@@ -160,6 +169,7 @@ class ExperimentConfig:
     long: bool = False
     idle_s: float = 0.0
     overrides: tuple[str, ...] = ()
+    rig: RigOptions = field(default_factory=RigOptions)
 
     def __post_init__(self) -> None:
         if self.circuit not in ("DPC", "VC"):
@@ -269,6 +279,7 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     keys += ["controller.kind"] + [f"controller.{f.name}" for f in fields(cfg.controller)]
     keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
     keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
+    keys += [f"rig.{f.name}" for f in fields(cfg.rig)]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
@@ -478,6 +489,7 @@ def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
         "controller": {"kind": controller_kind(cfg.controller), **params_to_dict(cfg.controller)},
         "plant": params_to_dict(cfg.plant),
         "metrics": params_to_dict(cfg.metrics),
+        "rig": params_to_dict(cfg.rig),
         "params": params_to_dict(cfg.params),
         "model": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.model},
     }

@@ -9,9 +9,11 @@ effort, never raises) and ``close()``. Backends:
   (:class:`~pneumpc.rig.twin.TwinRig`), advanced one period at each read --
   the loop's absolute deadlines pace it in real time;
 * :class:`ModbusIO` (``--io modbus://HOST:PORT``): a Modbus TCP client
-  (pymodbus 3) of the virtual rig or of a valve terminal with the same map
-  (``pneumpc rig registers``): timeouts <= 50 ms, no retries inside a
-  period (a failed request is an I/O error for that sample), TCP_NODELAY.
+  (pymodbus 3) of the virtual rig or of a valve terminal, with the register
+  map of ``--map FILE`` (:class:`~pneumpc.rig.registers.RegisterMap`,
+  SPEC 17.2; default: the virtual rig's, ``pneumpc rig registers``):
+  timeouts <= 50 ms, no retries inside a period (a failed request is an
+  I/O error for that sample), TCP_NODELAY.
 
 A real DAQ or motor-driver backend implements the same five methods.
 """
@@ -27,7 +29,8 @@ from urllib.parse import urlsplit
 
 from pneumpc.errors import PneumpcError, PneumpcInputError
 from pneumpc.rig.faults import Fault, apply_sensor_faults
-from pneumpc.rig.registers import DEVICE_ID, N_REGISTERS, decode_registers
+from pneumpc.rig.registers import (DEFAULT_MAP, DEVICE_ID, N_REGISTERS, RegisterMap,  # noqa: F401
+                                   decode_registers)
 from pneumpc.signals import OUTPUTS_OFF, Measurement, Outputs
 
 __all__ = ["RigIO", "Reading", "RigIOError", "SimIO", "ModbusIO", "FaultyIO", "open_io",
@@ -62,6 +65,9 @@ class Reading:
         Rig status bits (:data:`pneumpc.rig.registers.REGISTERS` ``status``).
     io_s : float
         Wall time of the read [s].
+    estop : bool
+        The rig's emergency-stop input is active (SPEC 17.2; False if the
+        rig has none).
     """
 
     meas: Measurement
@@ -71,6 +77,7 @@ class Reading:
     v_true: float = math.nan
     status: int = 0
     io_s: float = 0.0
+    estop: bool = False
 
 
 class RigIO(Protocol):
@@ -128,6 +135,8 @@ class SimIO:
         #: the twin advances one period per read (the loop reads once per deadline)
         self.advances_on_read = True
         self.loss_off: list[bool] = []
+        #: the emergency-stop input (SPEC 17.2): set it to press the twin's e-stop
+        self.estop = False
 
     def open(self) -> None:
         self.twin.reset()
@@ -160,7 +169,16 @@ class SimIO:
         e = tw.energy()
         tr = tw.truth()
         return Reading(tw.published, tw.k, {k: e[k] for k in ENERGY_KEYS}, tr["y"], tr["v"], 0,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, bool(self.estop))
+
+    def peek(self) -> Reading:
+        """The current reading without advancing the twin (the start check, SPEC 17.2), so
+        a run that passes it still equals ``pneumpc run`` sample for sample."""
+        tw = self.twin
+        e = tw.energy()
+        tr = tw.truth()
+        return Reading(tw.published, tw.k, {k: e[k] for k in ENERGY_KEYS}, tr["y"], tr["v"], 0,
+                       0.0, bool(self.estop))
 
     def write(self, outputs: Outputs) -> float:
         t0 = time.perf_counter()
@@ -209,7 +227,7 @@ def parse_io_url(url: str) -> tuple[str, int]:
 
 
 class ModbusIO:
-    """Modbus TCP client of a rig with the SPEC 13 map (pymodbus 3).
+    """Modbus TCP client of a rig with a register map (pymodbus 3; SPEC 13, 17.2).
 
     Parameters
     ----------
@@ -221,12 +239,27 @@ class ModbusIO:
         Expected sample period [s]; checked likewise.
     timeout_s : float
         Per-request time-out [s] (<= 0.05; no retries).
+    regmap : RegisterMap, optional
+        The rig's register map (``--map FILE``); the virtual rig's by
+        default. The circuit and period are checked only if the map has
+        the ``circuit`` and ``Ts`` registers; without ``k`` the sample
+        counter is the reads' own.
+
+    Raises
+    ------
+    PneumpcConfigError
+        A map without a sensor or output the circuit needs.
     """
 
     def __init__(self, host: str, port: int, circuit: str, Ts: float, *,
-                 timeout_s: float = 0.05) -> None:
+                 timeout_s: float = 0.05, regmap: RegisterMap | None = None) -> None:
         if not 0 < timeout_s <= 0.05:
             raise PneumpcInputError(f"timeout_s = {timeout_s!r} must be in (0, 0.05] s")
+        self.regmap = regmap if regmap is not None else DEFAULT_MAP
+        self.regmap.check_circuit(circuit)
+        self._blocks = self.regmap.blocks()
+        self._runs = self.regmap.coil_runs()
+        self._n_read = 0
         self.host, self.port = host, int(port)
         self.circuit = circuit
         self.Ts = float(Ts)
@@ -266,7 +299,7 @@ class ModbusIO:
             try:
                 self._connect(1.0)
                 self.client.comm_params.timeout_connect = 1.0
-                regs = self._call("read_input_registers", 0, count=N_REGISTERS)
+                regs = self._read_regs()
                 self.client.comm_params.timeout_connect = self.timeout_s
             except RigIOError as exc:
                 self.close()
@@ -276,15 +309,17 @@ class ModbusIO:
                         f"--io modbus://{self.host}:{self.port}: the rig is unreachable ({err}); "
                         f"start it (`pneumpc rig serve --port {self.port}`) or check HOST:PORT"
                     ) from None
-        v = decode_registers(regs)
-        circuit = "DPC" if int(v["circuit"]) == 0 else "VC"
+        v = self.regmap.decode(regs)
+        circuit = self.circuit
+        if math.isfinite(v.get("circuit", math.nan)):
+            circuit = "DPC" if int(v["circuit"]) == 0 else "VC"
         if circuit != self.circuit:
             self.close()
             raise PneumpcInputError(
                 f"modbus://{self.host}:{self.port} is a {circuit} rig but the experiment is "
                 f"{self.circuit}; serve the other circuit (`pneumpc rig serve --circuit "
                 f"{self.circuit}`)")
-        if not math.isclose(v["Ts"], self.Ts, rel_tol=1e-6):
+        if math.isfinite(v.get("Ts", math.nan)) and not math.isclose(v["Ts"], self.Ts, rel_tol=1e-6):
             self.close()
             raise PneumpcInputError(
                 f"modbus://{self.host}:{self.port} samples at Ts = {v['Ts']:g} s, the experiment "
@@ -295,13 +330,35 @@ class ModbusIO:
         if c is None or not c.connected:
             raise RigIOError("not connected")
         try:
-            rr = getattr(c, fn)(*args, device_id=DEVICE_ID, **kw)
+            rr = getattr(c, fn)(*args, device_id=self.regmap.device_id, **kw)
         except Exception as exc:  # noqa: BLE001 - pymodbus raises several kinds
             self._drop()
             raise RigIOError(f"{fn}: {type(exc).__name__}: {exc}") from None
         if rr is None or rr.isError():
             raise RigIOError(f"{fn}: the rig answered with an error ({rr})")
-        return rr.registers if fn.startswith("read_input") else rr
+        if fn.startswith("read_input"):
+            return rr.registers
+        return rr.bits if fn in ("read_discrete_inputs", "read_coils") else rr
+
+    def _read_regs(self) -> dict[int, int]:
+        """``{address: word}`` of the map's input registers (one request per block)."""
+        regs: dict[int, int] = {}
+        for a, n in self._blocks:
+            regs.update(zip(range(a, a + n), self._call("read_input_registers", a, count=n)))
+        return regs
+
+    def _estop(self, regs: dict[int, int]) -> bool:
+        """The e-stop input's state (SPEC 17.2): an extra request for a discrete input or coil."""
+        e = self.regmap.estop
+        if e is None:
+            return False
+        if e.source == "input_register":
+            level = regs.get(e.address, 0)
+        elif e.source == "discrete_input":
+            level = int(self._call("read_discrete_inputs", e.address, count=1)[0])
+        else:
+            level = int(self._call("read_coils", e.address, count=1)[0])
+        return self.regmap.estop_active(level)
 
     def _drop(self) -> None:
         if self.client is not None:
@@ -326,19 +383,31 @@ class ModbusIO:
         t0 = time.perf_counter()
         if self.client is None and not self.reconnect():
             raise RigIOError(f"modbus://{self.host}:{self.port} unreachable")
-        regs = self._call("read_input_registers", 0, count=N_REGISTERS)
-        v = decode_registers(regs)
-        k = int(v["k"])
-        meas = Measurement(k * self.Ts, v["y"], v["pa"], v["pb"], v["pt"], v["n_a"], v["n_b"])
-        energy = {k_: v["e_" + k_] for k_ in ENERGY_KEYS}
-        return Reading(meas, k, energy, v["y_true"], v["v_true"], int(v["status"]),
-                       time.perf_counter() - t0)
+        regs = self._read_regs()
+        estop = self._estop(regs)
+        v = self.regmap.decode(regs)
+        nan = math.nan
+        self._n_read += 1
+        kk = v.get("k", nan)
+        k = int(kk) if math.isfinite(kk) else -1
+        t = (k if k >= 0 else self._n_read - 1) * self.Ts
+        zero = 0.0 if self.circuit == "VC" else nan    # VC rigs may have no motor-speed sensors
+        meas = Measurement(t, v["y"], v["pa"], v["pb"], v.get("pt", nan), v.get("n_a", zero),
+                           v.get("n_b", zero))
+        energy = {k_: v.get("e_" + k_, nan) for k_ in ENERGY_KEYS}
+        st = v.get("status", 0.0)
+        return Reading(meas, k, energy, v.get("y_true", nan), v.get("v_true", nan),
+                       int(st) if math.isfinite(st) else 0, time.perf_counter() - t0, estop)
+
+    def _write_coils(self, bits: tuple[bool, ...]) -> None:
+        for a, idx in self._runs:
+            self._call("write_coils", a, [bool(bits[i]) for i in idx])
 
     def write(self, outputs: Outputs) -> float:
         t0 = time.perf_counter()
         if self.client is None and not self.reconnect():
             raise RigIOError(f"modbus://{self.host}:{self.port} unreachable")
-        self._call("write_coils", 0, list(outputs.as_tuple()))
+        self._write_coils(outputs.as_tuple())
         return time.perf_counter() - t0
 
     def safe(self) -> None:
@@ -346,7 +415,7 @@ class ModbusIO:
             if self.client is None:
                 self.reconnect()
             if self.client is not None:
-                self._call("write_coils", 0, list(OUTPUTS_OFF.as_tuple()))
+                self._write_coils(OUTPUTS_OFF.as_tuple())
         except Exception:  # noqa: BLE001 - best effort; the rig's watchdog is the backstop
             pass
 
@@ -434,7 +503,8 @@ class FaultyIO:
         self._link("read")
         r = self.io.read()
         meas = apply_sensor_faults(r.meas, self._fault_time(), self.faults, self._held, self._rng)
-        return Reading(meas, r.k, r.energy, r.y_true, r.v_true, r.status, time.perf_counter() - t0)
+        return Reading(meas, r.k, r.energy, r.y_true, r.v_true, r.status, time.perf_counter() - t0,
+                       r.estop)
 
     def write(self, outputs: Outputs) -> float:
         t0 = time.perf_counter()
@@ -455,15 +525,27 @@ class FaultyIO:
 
 
 def open_io(spec: str, circuit: str, params: Any, options: Any = None, *,
-            faults: "tuple[Fault, ...]" = (), seed: int = 0) -> Any:
+            faults: "tuple[Fault, ...]" = (), seed: int = 0,
+            regmap: RegisterMap | None = None) -> Any:
     """The backend named by ``--io`` (``sim`` or ``modbus://HOST:PORT``), not yet opened.
 
     ``sim``: the faults act inside the twin (sensors, actuators, link). Modbus: the
     sensor and link faults are injected by a :class:`FaultyIO` around the client
-    (actuator faults belong to the rig, ``pneumpc rig serve --fault``).
+    (actuator faults belong to the rig, ``pneumpc rig serve --fault``), the
+    register map ``regmap`` (``--map FILE``; default the virtual rig's).
+
+    Raises
+    ------
+    PneumpcInputError
+        A map with ``sim`` (the in-process twin has no registers), a bad URL.
     """
     if str(spec).strip().lower() == "sim":
+        if regmap is not None:
+            raise PneumpcInputError(
+                "--map is for a Modbus rig (--io modbus://HOST:PORT); the in-process twin of "
+                "--io sim has no registers. For a dry run of a map: `pneumpc rig serve --map "
+                "FILE` and `pneumpc rig run ... --io modbus://127.0.0.1:5020 --map FILE`")
         return SimIO(circuit, params, options, faults=faults, seed=seed)
     host, port = parse_io_url(spec)
-    io = ModbusIO(host, port, circuit, float(params.timing.Ts))
+    io = ModbusIO(host, port, circuit, float(params.timing.Ts), regmap=regmap)
     return FaultyIO(io, faults, seed=seed) if faults else io

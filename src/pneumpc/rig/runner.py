@@ -21,6 +21,27 @@ used only if the OS allows it. Ctrl-C (or SIGTERM) writes every output off
 at once and keeps the data (the recorder is a separate process, so the
 Parquet writing never holds the loop's interpreter lock). The time series, metrics (with ``loop``, SPEC
 13) and figure are those of ``pneumpc run``.
+
+Safety (SPEC 17.2, ``cfg.rig``, :class:`~pneumpc.experiments.rig_options.RigOptions`):
+
+* **soft limits** -- ``rig.soft_limits_m = [lo, hi]``: the setpoint must lie
+  inside (checked before the rig is touched); a measured position outside
+  puts every output off at once (in the same sample), ends the run
+  (``incomplete``) and writes ``stopped`` (``reason``, ``time_s``,
+  ``position_m``, ``phase``) into metrics.json; the samples up to there are
+  kept, the last one marked in ``fallback``;
+* **emergency stop** -- the map's e-stop input active in a reading does the
+  same, in the sample that read it;
+* **start check** -- before the loop: every sensor plausible
+  (:func:`pneumpc.signals.check_measurement`), no e-stop, inside the soft
+  limits, and the carriage within ``rig.start_tolerance_m`` of the
+  setpoint at t = 0 (any trajectory: the run's own setpoint table), else
+  :class:`~pneumpc.errors.PneumpcInputError` with the reading (exit 2);
+  ``move_to_start`` first moves the carriage there with the run's
+  controller on a slow ramp (``rig.move_speed_m_s``), the same safety
+  checks, outputs off on success, failure or ``rig.move_timeout_s``;
+* **status** -- ``on_status`` gets a dict every second (time, setpoint,
+  position, error, mode, overruns; ``pneumpc rig run`` prints it).
 """
 
 from __future__ import annotations
@@ -40,11 +61,13 @@ import numpy as np
 from pneumpc.closedloop import COLUMNS, ClosedLoopResult, RowTable, check_pairing, make_result, sample_row
 from pneumpc.errors import PneumpcInputError
 from pneumpc.diagnosis import FaultDetector
+from pneumpc.experiments.rig_options import RigOptions
 from pneumpc.loop import ControlLoop, StuckSensorDetector, n_samples
 from pneumpc.rig.io import RigIOError
-from pneumpc.signals import OUTPUTS_OFF
+from pneumpc.signals import OUTPUTS_OFF, check_measurement
 
-__all__ = ["run_on_rig", "RigLoop", "RigRun", "loop_summary", "LOOP_COLUMNS"]
+__all__ = ["run_on_rig", "RigLoop", "RigRun", "loop_summary", "LOOP_COLUMNS",
+           "check_setpoint_limits", "format_reading"]
 
 #: extra columns of a rig run's time series [ms, -]
 LOOP_COLUMNS = ("period_ms", "compute_ms", "io_ms", "rig_k", "overrun")
@@ -76,6 +99,45 @@ class RigRun:
     result: ClosedLoopResult
     reason: str = ""
     events: list[Any] = field(default_factory=list)
+
+
+def check_setpoint_limits(yd: np.ndarray, Ts: float, limits: tuple[float, ...]) -> None:
+    """Refuse a setpoint that leaves the soft limits (SPEC 17.2).
+
+    Parameters
+    ----------
+    yd : ndarray
+        The setpoint at each tracking sample [m].
+    Ts : float
+        Sample period [s].
+    limits : tuple of float
+        ``(lo, hi)`` [m]; empty: nothing to check.
+
+    Raises
+    ------
+    PneumpcInputError
+        The first sample outside, with its time and value.
+    """
+    if not limits:
+        return
+    lo, hi = limits
+    bad = np.flatnonzero((yd < lo) | (yd > hi))
+    if bad.size:
+        k = int(bad[0])
+        raise PneumpcInputError(
+            f"the setpoint leaves rig.soft_limits_m = [{lo:g}, {hi:g}] m: yd = {yd[k] * 1e3:.2f} mm "
+            f"at t = {k * Ts:.2f} s (range {yd.min() * 1e3:.2f}..{yd.max() * 1e3:.2f} mm); widen "
+            f"the limits (--set rig.soft_limits_m=[LO,HI]) or change the trajectory")
+
+
+def format_reading(meas: Any) -> str:
+    """A reading for a message: ``y = 12.34 mm, pa = 101.3 kPa, ...`` (SI -> mm, kPa, RPM)."""
+    def f(v: float, scale: float, unit: str) -> str:
+        return f"{v * scale:.2f} {unit}" if math.isfinite(v) else "no reading"
+
+    return (f"y = {f(meas.y, 1e3, 'mm')}, pa = {f(meas.pa, 1e-3, 'kPa')}, pb = "
+            f"{f(meas.pb, 1e-3, 'kPa')}, pt = {f(meas.pt, 1e-3, 'kPa')}, n_a = "
+            f"{f(meas.n_a, 1, 'RPM')}, n_b = {f(meas.n_b, 1, 'RPM')}")
 
 
 def _stats(a: np.ndarray) -> dict[str, float]:
@@ -222,7 +284,8 @@ class RigLoop:
                  stop: threading.Event | None = None, diagnosis: bool = True,
                  reactions: Mapping[str, str] | None = None,
                  on_alarm: Callable[[Any], None] | None = None,
-                 thresholds: Any = None, live: Any = None) -> None:
+                 thresholds: Any = None, live: Any = None, move_to_start: bool = False,
+                 on_status: Callable[[dict[str, Any]], None] | None = None) -> None:
         from pneumpc.experiments.build import make_parts
         from pneumpc.runs.records import prepare_run_dir
 
@@ -259,6 +322,18 @@ class RigLoop:
         self.n_io_errors = 0
         self.held: Any = None                        # the last good reading
         self.writer: _Writer | None = None
+        # SPEC 17.2: soft limits, start check, e-stop, status line
+        self.opts: RigOptions = getattr(cfg, "rig", None) or RigOptions()
+        self.supervisor = supervisor
+        self.move_to_start = bool(move_to_start)
+        self.on_status = on_status
+        self.status_every = max(1, int(round(1.0 / Ts)))     # one status per second
+        self.n_overruns = 0
+        self.stopped: dict[str, Any] | None = None
+        self.moved: dict[str, Any] | None = None
+        yd = self.loop.windows[:, 0]
+        self.y_start = float(yd[0])                  # the setpoint at t = 0, whatever the trajectory
+        check_setpoint_limits(yd, Ts, self.opts.soft_limits_m)
 
     # ------------------------------------------------------------ recording
     def _record(self, cmd: Any, reading: Any, period: float, compute: float, io_s: float,
@@ -299,6 +374,130 @@ class RigLoop:
         if cmd.phase == "track":
             self._record(cmd, None, period, 0.0, io_s, overrun)
         return cmd
+
+    # ------------------------------------------------------------ safety (SPEC 17.2)
+    def _violation(self, reading: Any) -> str:
+        """Why ``reading`` must stop the run (e-stop, outside the soft limits), or ""."""
+        if reading.estop:
+            return "emergency stop input active"
+        lim = self.opts.soft_limits_m
+        y = reading.meas.y
+        if lim and math.isfinite(y) and not lim[0] <= y <= lim[1]:
+            return (f"soft limit: y = {y * 1e3:.2f} mm outside rig.soft_limits_m = "
+                    f"[{lim[0] * 1e3:g}, {lim[1] * 1e3:g}] mm")
+        return ""
+
+    def _off_now(self) -> None:
+        """Every output off at once (not at the next deadline); best effort."""
+        try:
+            self.io.write(OUTPUTS_OFF)
+        except RigIOError:
+            self.io.safe()
+
+    def _status(self, phase: str, t: float, reading: Any, yd: float, mode: int) -> None:
+        if self.on_status is None:
+            return
+        y = reading.meas.y if reading is not None else math.nan
+        self.on_status({"phase": phase, "t_s": t, "setpoint_m": yd, "position_m": y,
+                        "error_m": yd - y, "mode": mode, "overruns": self.n_overruns,
+                        "pt_Pa": reading.meas.pt if reading is not None else math.nan})
+
+    def _start_check(self) -> None:
+        """Refuse to start unless the rig reads plausibly and the carriage is at the start.
+
+        Raises
+        ------
+        PneumpcInputError
+            An implausible sensor, an active e-stop, a position outside the soft
+            limits or away from the start (without ``move_to_start``), a failed move.
+        """
+        o, io = self.opts, self.io
+        if not o.start_check:
+            return
+        try:
+            r = getattr(io, "peek", io.read)()
+        except RigIOError as exc:
+            raise PneumpcInputError(f"start check: no reading from the rig ({exc})") from None
+        g = self.cfg.params.geometry
+        why = check_measurement(r.meas, y_min=g.y_min, y_max=g.y_max, has_tank=self.is_vc)
+        if why:
+            raise PneumpcInputError(
+                f"start check: {why}; reading: {format_reading(r.meas)}. Check the sensor, its "
+                f"wiring and its entry in the register map (address, type, scale, offset: "
+                f"`pneumpc rig registers --export map.toml`)")
+        stop = self._violation(r)
+        if stop:
+            raise PneumpcInputError(f"start check: {stop}; reading: {format_reading(r.meas)}. "
+                                    f"Release the e-stop / bring the carriage inside the limits")
+        dist = r.meas.y - self.y_start
+        if abs(dist) <= o.start_tolerance_m:
+            return
+        if not self.move_to_start:
+            raise PneumpcInputError(
+                f"start check: the carriage is at y = {r.meas.y * 1e3:.2f} mm, the setpoint starts "
+                f"at {self.y_start * 1e3:.2f} mm ({abs(dist) * 1e3:.2f} mm away, tolerance "
+                f"{o.start_tolerance_m * 1e3:g} mm: rig.start_tolerance_m); move it there or run "
+                f"with --move-to-start. Reading: {format_reading(r.meas)}")
+        self._move(r)
+
+    def _move(self, r0: Any) -> None:
+        """``--move-to-start``: the run's controller on a ramp from the carriage to the start."""
+        o, io, Ts = self.opts, self.io, self.Ts
+        y0, target = float(r0.meas.y), self.y_start
+        t_ramp = abs(target - y0) / o.move_speed_m_s
+        n = max(2, int(math.ceil(o.move_timeout_s / Ts)))
+
+        def ramp(t: Any) -> Any:
+            return y0 + (target - y0) * np.clip(np.asarray(t, dtype=float) / t_ramp, 0.0, 1.0)
+
+        ml = ControlLoop(self.controller, ramp, n_steps=n, Ts=Ts, circuit=self.cfg.circuit,
+                         supervisor=self.supervisor)
+        ml.start()
+        g = self.cfg.params.geometry
+        t0 = time.perf_counter() + 0.02
+        pending = None
+        settled = i = 0
+        why = ""
+        r = r0
+        try:
+            while True:
+                if self.realtime:
+                    _sleep_until(t0 + i * Ts)
+                i += 1
+                if pending is not None:
+                    io.write(pending)
+                r = io.read()
+                why = self._violation(r) or check_measurement(
+                    r.meas, y_min=g.y_min, y_max=g.y_max, has_tank=self.is_vc)
+                if why:
+                    break
+                if ml.done or i * Ts > o.move_timeout_s:
+                    why = (f"the carriage did not reach the start within rig.move_timeout_s = "
+                           f"{o.move_timeout_s:g} s")
+                    break
+                cmd = ml.decide(r.meas)
+                pending = cmd.outputs
+                if cmd.phase == "track":
+                    if cmd.k % self.status_every == 0:
+                        self._status("move", cmd.k * Ts, r, cmd.yd, cmd.mode)
+                    near = abs(r.meas.y - target) <= 0.5 * o.start_tolerance_m
+                    settled = settled + 1 if (cmd.k * Ts >= t_ramp and near) else 0
+                    if settled >= 20:           # 0.2 s at the start
+                        break
+        except RigIOError as exc:
+            why = f"I/O error ({exc})"
+        finally:
+            self._off_now()
+        if why:
+            raise PneumpcInputError(f"--move-to-start failed, outputs off: {why}; last reading: "
+                                    f"{format_reading(r.meas)}")
+        r = io.read()
+        self.moved = {"from_m": y0, "to_m": float(r.meas.y), "time_s": round(i * Ts, 9)}
+        if abs(r.meas.y - target) > o.start_tolerance_m:
+            raise PneumpcInputError(
+                f"--move-to-start: the carriage drifted to y = {r.meas.y * 1e3:.2f} mm after the "
+                f"outputs went off (start {target * 1e3:.2f} mm, tolerance "
+                f"{o.start_tolerance_m * 1e3:g} mm)")
 
     # ------------------------------------------------------------ the loop
     def _loop(self) -> tuple[str, str]:
@@ -357,6 +556,15 @@ class RigLoop:
                 continue
             last_meas = reading.meas
             self.held = reading
+            stop = self._violation(reading)
+            if stop:                    # SPEC 17.2: outputs off in this sample, run over, data kept
+                self._off_now()
+                phase, k_stop = loop.phase, loop.k
+                self._safe(reading.meas, stop, period, t_io - wake, False)
+                self.stopped = {"reason": stop, "phase": phase,
+                                "time_s": round(k_stop * Ts, 9) if phase == "track" else 0.0,
+                                "position_m": float(reading.meas.y)}
+                return "incomplete", stop
             if loop.phase == "precharge" and self.e_pre0 is None:
                 self.e_pre0 = sum(reading.energy.values())
             cmd = loop.decide(reading.meas)
@@ -367,6 +575,7 @@ class RigLoop:
                 if cmd.phase == "track":
                     self._record(cmd, reading, period, t_done - t_io, io_s, True)
                 missed = int((t_done - deadline) // Ts)
+                self.n_overruns += max(missed, 1)
                 for _ in range(missed - 1):
                     if loop.done:
                         break
@@ -382,6 +591,10 @@ class RigLoop:
                 self._record(cmd, reading, period, t_done - t_io, io_s, False)
                 if self.progress is not None and cmd.k % 50 == 0:
                     self.progress(cmd.k, self.n_steps)
+                if cmd.k % self.status_every == 0:
+                    self._status("track", cmd.k * Ts, reading, cmd.yd, cmd.mode)
+            elif cmd.k % self.status_every == 0:
+                self._status("precharge", -1.0, reading, math.nan, cmd.mode)
             i += 1
         # the last decision is written at the next deadline and held one period
         if realtime:
@@ -413,6 +626,12 @@ class RigLoop:
         cfg, io, loop = self.cfg, self.io, self.loop
         loop.warmup()
         io.open()                                   # unreachable rig: PneumpcInputError, exit 2
+        try:
+            self._start_check()                     # SPEC 17.2: refuse (exit 2) or move first
+        except BaseException:
+            io.safe()
+            io.close()
+            raise
         loop.start()
         rec = RunRecorder(self.run_dir, experiment=cfg.name, fingerprint=config_fingerprint(cfg),
                           chunk_rows=500)
@@ -485,6 +704,9 @@ class RigLoop:
         else:
             metrics = {"experiment": cfg.name, "circuit": cfg.circuit}
         metrics["alarms"] = self._alarms()
+        metrics["stopped"] = self.stopped            # SPEC 17.2: soft limit / e-stop, else None
+        if self.moved is not None:
+            metrics["moved_to_start"] = self.moved
         metrics["loop"] = loop_summary(data, n_io_errors=self.n_io_errors, rt=rt,
                                        reconnects=reconnects)
         metrics["rig"] = {
@@ -516,7 +738,9 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
                progress: Callable[[int, int], None] | None = None,
                stop: threading.Event | None = None, diagnosis: bool = True,
                reactions: Mapping[str, str] | None = None,
-               on_alarm: Callable[[Any], None] | None = None, live: Any = None) -> RigRun:
+               on_alarm: Callable[[Any], None] | None = None, live: Any = None,
+               move_to_start: bool = False,
+               on_status: Callable[[dict[str, Any]], None] | None = None) -> RigRun:
     """Run experiment ``cfg``'s controller on the rig behind ``io`` (see the module docstring).
 
     A thin front door of :class:`RigLoop`.
@@ -555,15 +779,24 @@ def run_on_rig(cfg: Any, io: Any, out_dir: str | Path, *, duration_s: float | No
         reports a stop request carrying the run's token (SPEC 18,
         :mod:`pneumpc.rig.live`); such a stop ends the run as ``stop`` does,
         reason "stopped from the dashboard". Counts in metrics.json ``live``.
+    move_to_start : bool
+        If the start check finds the carriage away from the setpoint's start,
+        move it there first (SPEC 17.2) instead of refusing.
+    on_status : callable, optional
+        Called every second of the run with a dict: ``phase`` ("move",
+        "precharge", "track"), ``t_s`` [s], ``setpoint_m``, ``position_m``,
+        ``error_m`` [m], ``mode``, ``overruns``, ``pt_Pa`` [Pa].
 
     Raises
     ------
     PneumpcInputError
-        Bad duration, an unwritable or occupied ``out_dir``, an unreachable rig.
+        Bad duration, an unwritable or occupied ``out_dir``, an unreachable rig,
+        a setpoint outside ``rig.soft_limits_m``, a failed start check.
     KeyboardInterrupt
         After the outputs went off and the record was saved (incomplete).
     """
     return RigLoop(cfg, io, out_dir, duration_s=duration_s, force=force, csv=csv,
                    figures=figures, realtime=realtime, faults=faults,
                    max_link_loss_s=max_link_loss_s, progress=progress, stop=stop,
-                   diagnosis=diagnosis, reactions=reactions, on_alarm=on_alarm, live=live).run()
+                   diagnosis=diagnosis, reactions=reactions, on_alarm=on_alarm, live=live,
+                   move_to_start=move_to_start, on_status=on_status).run()

@@ -22,6 +22,14 @@ Rules a valve terminal keeps:
   and the fault clock restarts at its first write; a controller that
   reconnects within a run keeps the rig as it is.
 
+With a register map (``--map FILE``, :class:`~pneumpc.rig.registers.RegisterMap`,
+SPEC 17.2) the server answers at the map's device id, coil and register
+addresses, in its types, word orders and scales, so a map meant for real
+hardware can be dry-run against the twin. A map's emergency-stop input is
+served too (:meth:`RigServer.set_estop` presses it); the virtual rig only
+reports it, as a real e-stop input would, and the loop reacts (a real
+e-stop circuit should also cut the valves' power in hardware).
+
 Modbus TCP has no authentication: the server binds to 127.0.0.1 unless told
 otherwise. The server is written here rather than on pymodbus's server
 (whose datastore API is mid-migration in 3.x and gives a request no
@@ -41,7 +49,8 @@ from typing import Any
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.rig.faults import Fault
-from pneumpc.rig.registers import DEVICE_ID, N_COILS, N_REGISTERS, encode_registers
+from pneumpc.rig.registers import (DEFAULT_MAP, N_COILS, N_REGISTERS, RegisterMap,  # noqa: F401
+                                   encode_registers)
 from pneumpc.rig.twin import TwinEvent, TwinRig
 from pneumpc.signals import Outputs
 
@@ -82,15 +91,26 @@ class RigServer:
         :mod:`pneumpc.rig.twin`).
     seed : int
         Noise seed of the twin.
+    regmap : RegisterMap, optional
+        The register map to serve (``--map FILE``; default the SPEC 13 map).
     """
 
     def __init__(self, circuit: str, params: Any, options: Any = None, *, host: str = "127.0.0.1",
                  port: int = 5020, faults: "tuple[Fault, ...]" = (), watchdog_s: float = 0.1,
-                 delay_samples: int | None = None, seed: int = 0) -> None:
+                 delay_samples: int | None = None, seed: int = 0,
+                 regmap: RegisterMap | None = None) -> None:
         if not 0.005 <= watchdog_s <= 60:
             raise PneumpcInputError(f"watchdog = {watchdog_s * 1e3:g} ms must be within 5..60000 ms")
         d = int(params.timing.d_hw) if delay_samples is None else int(delay_samples)
         self.twin = TwinRig(circuit, params, options, faults=faults, delay_samples=d, seed=seed)
+        self.regmap = regmap if regmap is not None else DEFAULT_MAP
+        self.regmap.check_circuit(circuit)
+        #: output index of each mapped coil address, and the register / coil spaces served
+        self._coil_out = {a: i for i, a in enumerate(self.regmap.outputs) if a >= 0}
+        self._n_regs = self.regmap.n_registers
+        self._n_coils = self.regmap.n_coils
+        #: the emergency-stop input is pressed (SPEC 17.2; :meth:`set_estop`)
+        self.estop_pressed = False
         self.circuit = circuit
         self.Ts = self.twin.Ts
         self.host = host
@@ -102,7 +122,7 @@ class RigServer:
         self.writer: int | None = None        # connection id of the active writer
         self.last_write: float | None = None  # perf_counter of its last write
         self.sessions = 0
-        self._regs = encode_registers(self._values())
+        self._regs = self._encode()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._sock: socket.socket | None = None
@@ -170,6 +190,47 @@ class RigServer:
         return self.twin.events
 
     # ------------------------------------------------------------------ twin
+    def set_estop(self, pressed: bool) -> None:
+        """Press (True) or release the map's emergency-stop input.
+
+        Raises
+        ------
+        PneumpcInputError
+            The map has no e-stop input.
+        """
+        if self.regmap.estop is None:
+            raise PneumpcInputError("the register map has no [estop] input; add one to press it")
+        with self.lock:
+            self.estop_pressed = bool(pressed)
+            self._regs = self._encode()
+
+    def _estop_level(self) -> int:
+        """The e-stop input's level: the active level while pressed."""
+        e = self.regmap.estop
+        return e.active if self.estop_pressed else 1 - e.active
+
+    def _encode(self) -> dict[int, int]:
+        """``{address: word}`` of the input registers (call with the lock held)."""
+        regs = self.regmap.encode(self._values())
+        e = self.regmap.estop
+        if e is not None and e.source == "input_register":
+            regs[e.address] = self._estop_level() << e.bit
+        return regs
+
+    def _coil_bits(self, addr: int, count: int) -> list[bool]:
+        """Coils ``addr..addr+count-1``: the outputs in force, the e-stop coil, else off."""
+        bits = self.twin.coils.as_tuple()
+        e = self.regmap.estop
+        out = []
+        for a in range(addr, addr + count):
+            if a in self._coil_out:
+                out.append(bool(bits[self._coil_out[a]]))
+            elif e is not None and e.source == "coil" and a == e.address:
+                out.append(bool(self._estop_level()))
+            else:
+                out.append(False)
+        return out
+
     def _values(self) -> dict[str, float]:
         status = (1 if self.tripped else 0) | (2 if self.writer is not None else 0)
         return self.twin.register_values(status=status, trips=self.trips,
@@ -203,12 +264,12 @@ class RigServer:
                 time.sleep(min(nxt - now, 0.002))
                 with self.lock:
                     if self._watchdog(time.perf_counter()):
-                        self._regs = encode_registers(self._values())
+                        self._regs = self._encode()
                 continue
             with self.lock:
                 self._watchdog(now)
                 self.twin.tick(now)
-                self._regs = encode_registers(self._values())
+                self._regs = self._encode()
             nxt += Ts
             if time.perf_counter() > nxt + 5 * Ts:   # far behind (machine overloaded): resync
                 self.ticks_behind += 1
@@ -278,35 +339,48 @@ class RigServer:
 
     def _handle(self, unit: int, pdu: bytes, cid: int) -> bytes:
         fc = pdu[0]
-        if unit != DEVICE_ID:
+        if unit != self.regmap.device_id:
             return bytes([fc | 0x80, _EXC_GATEWAY_TARGET])
         try:
             if fc == 0x01:
                 addr, count = struct.unpack(">HH", pdu[1:5])
                 if not 1 <= count <= 2000:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                if addr + count > N_COILS:
+                if addr + count > self._n_coils:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                 with self.lock:
-                    bits = self.twin.coils.as_tuple()[addr:addr + count]
+                    bits = self._coil_bits(addr, count)
                 packed = sum(int(b) << i for i, b in enumerate(bits))
+                nbytes = (count + 7) // 8
+                return bytes([fc, nbytes]) + packed.to_bytes(nbytes, "little")
+            if fc == 0x02:       # discrete inputs: the e-stop input of a map (SPEC 17.2)
+                addr, count = struct.unpack(">HH", pdu[1:5])
+                if not 1 <= count <= 2000:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                e = self.regmap.estop
+                if e is None or e.source != "discrete_input" or addr + count > e.address + 1:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                with self.lock:
+                    level = self._estop_level()
+                packed = level << (e.address - addr) if addr <= e.address else 0
                 nbytes = (count + 7) // 8
                 return bytes([fc, nbytes]) + packed.to_bytes(nbytes, "little")
             if fc == 0x04:
                 addr, count = struct.unpack(">HH", pdu[1:5])
                 if not 1 <= count <= 125:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                if addr + count > N_REGISTERS:
+                if addr + count > self._n_regs:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                 with self.lock:
-                    regs = self._regs[addr:addr + count]
+                    rg = self._regs
+                    regs = [rg.get(a, 0) for a in range(addr, addr + count)]
                 return bytes([fc, 2 * count]) + struct.pack(f">{count}H", *regs)
             if fc in (0x05, 0x0F):
                 if fc == 0x05:
                     addr, value = struct.unpack(">HH", pdu[1:5])
                     if value not in (0xFF00, 0x0000):
                         return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                    if addr >= N_COILS:
+                    if addr >= self._n_coils:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                     new = {addr: value == 0xFF00}
                     reply = pdu[:5]
@@ -315,7 +389,7 @@ class RigServer:
                     if not 1 <= count <= 1968 or nbytes != (count + 7) // 8 \
                             or len(pdu) < 6 + nbytes:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                    if addr + count > N_COILS:
+                    if addr + count > self._n_coils:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                     raw = int.from_bytes(pdu[6:6 + nbytes], "little")
                     new = {addr + i: bool((raw >> i) & 1) for i in range(count)}
@@ -343,10 +417,11 @@ class RigServer:
             self.last_write = now
             self.tripped = False
             bits = list(self.twin.coils.as_tuple())
-            for i, b in new.items():
-                bits[i] = b
+            for a, b in new.items():
+                if a in self._coil_out:        # other coils (spare, the e-stop's) are not outputs
+                    bits[self._coil_out[a]] = b
             self.twin.write(Outputs(*bits))
-            self._regs = encode_registers(self._values())
+            self._regs = self._encode()
         return True
 
 
