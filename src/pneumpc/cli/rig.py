@@ -24,6 +24,32 @@ def _circuit_cfg(circuit: str):
     return get_experiment(REFERENCE[circuit])
 
 
+def _load_map(path: Path | None):
+    """The register map of ``--map FILE`` (SPEC 17.2), or None for the default."""
+    if path is None:
+        return None
+    from pneumpc.rig.registers import load_map
+
+    return load_map(path)
+
+
+def _status_line(st: dict) -> str:
+    """The once-a-second status line of ``rig run`` (SPEC 17.2)."""
+    if st["phase"] == "precharge":
+        return f"  pre-charge: pt = {st['pt_Pa'] * 1e-3:7.1f} kPa  overruns {st['overruns']}"
+    head = "  moving to start:" if st["phase"] == "move" else " "
+    return (f"{head} t = {st['t_s']:6.2f} s  yd = {st['setpoint_m'] * 1e3:7.2f} mm  y = "
+            f"{st['position_m'] * 1e3:7.2f} mm  e = {st['error_m'] * 1e3:+7.2f} mm  M{st['mode']}  "
+            f"overruns {st['overruns']}")
+
+
+_MAP_OPTION = click.option(
+    "--map", "map_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    help="Register map (TOML; SPEC 17.2): device id, sensor registers with type, address, words, "
+         "order, scale, offset; output coils; optional e-stop input. Default: the virtual rig's "
+         "(`pneumpc rig registers --export FILE` writes it).")
+
+
 @click.group("rig")
 def rig() -> None:
     """Run a rig: virtual rig over Modbus TCP, real-time loop, faults (SPEC 13)."""
@@ -41,8 +67,9 @@ def rig() -> None:
               help="Every output off when no coil write arrives for this long [ms].")
 @click.option("--delay-samples", type=click.IntRange(min=0), default=None,
               help="Output delay of the twin [samples] (default: timing.d_hw).")
+@_MAP_OPTION
 def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_ms: float,
-          delay_samples: int | None) -> None:
+          delay_samples: int | None, map_file: Path | None) -> None:
     """Serve the CIRCUIT's digital twin in real time as a Modbus TCP rig (device id 1)."""
     from pneumpc.errors import PneumpcInputError
     from pneumpc.rig.faults import parse_faults
@@ -53,12 +80,15 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
         raise PneumpcInputError(f"--port {port} must be 1..65535")
     fl = parse_faults(faults, circuit)
     cfg = _circuit_cfg(circuit)
+    regmap = _load_map(map_file)
     if host not in _LOCAL:
         click.echo(f"warning: binding {host}: Modbus TCP has no authentication; anyone who can "
                    f"reach {host}:{port} can switch the valves and pumps", err=True)
     srv = RigServer(circuit, cfg.params, cfg.plant, host=host, port=port, faults=fl,
-                    watchdog_s=watchdog_ms * 1e-3, delay_samples=delay_samples, seed=cfg.seed)
-    click.echo(f"virtual {circuit} rig on modbus://{host}:{port} (device id 1), watchdog "
+                    watchdog_s=watchdog_ms * 1e-3, delay_samples=delay_samples, seed=cfg.seed,
+                    regmap=regmap)
+    click.echo(f"virtual {circuit} rig on modbus://{host}:{port} (device id {srv.regmap.device_id}"
+               f"{', map ' + str(map_file) if map_file else ''}), watchdog "
                f"{watchdog_ms:g} ms" + (f", faults: {', '.join(f.spec for f in fl)}" if fl else "")
                + "; Ctrl-C stops it", err=True)
     from pneumpc.cli.run import _sigterm_as_interrupt
@@ -98,9 +128,16 @@ def serve(circuit: str, host: str, port: int, faults: tuple[str, ...], watchdog_
 @click.option("--allow-stop", is_flag=True,
               help="With --live: a stop button (outputs off, the run ends, its record kept), guarded by "
                    "a token printed at start.")
+@_MAP_OPTION
+@click.option("--move-to-start", is_flag=True,
+              help="If the carriage is not at the setpoint's start (rig.start_tolerance_m), move it "
+                   "there first: the controller on a slow ramp (rig.move_speed_m_s), timeout "
+                   "rig.move_timeout_s, outputs off on failure. Without it the run refuses (exit 2).")
+@click.option("--quiet", is_flag=True, help="No status line every second.")
 def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tuple[str, ...],
         sets: tuple[str, ...], force: bool, csv: bool, reactions: tuple[str, ...],
-        no_diagnosis: bool, live: bool, live_host: str, live_port: int, allow_stop: bool) -> None:
+        no_diagnosis: bool, live: bool, live_host: str, live_port: int, allow_stop: bool,
+        map_file: Path | None, move_to_start: bool, quiet: bool) -> None:
     """Run experiment NAME's controller on a rig at Ts = 10 ms against absolute deadlines."""
     from pneumpc.cli.run import _resolve, _sigterm_as_interrupt, _summary
     from pneumpc.diagnosis import parse_reactions
@@ -117,7 +154,8 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     if allow_stop and not live:
         raise PneumpcInputError("--allow-stop needs --live (the stop button is on the live page)")
     react = parse_reactions(reactions)
-    io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed)
+    io = open_io(io_spec, cfg.circuit, cfg.params, cfg.plant, faults=fl, seed=cfg.seed,
+                 regmap=_load_map(map_file))
     prepare_run_dir(out, force=force)
     child = publisher = None
     if live:
@@ -131,7 +169,9 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
         with _sigterm_as_interrupt():
             r = run_on_rig(cfg, io, out, duration_s=duration, force=True, csv=csv, faults=fl,
                            diagnosis=not no_diagnosis, reactions=react, on_alarm=on_alarm,
-                           live=publisher)
+                           live=publisher, move_to_start=move_to_start,
+                           on_status=None if quiet else
+                           (lambda st: click.echo(_status_line(st), err=True)))
         if publisher is not None:
             publisher.last_end = {"status": r.status, "reason": r.reason}
     except KeyboardInterrupt:
@@ -156,6 +196,10 @@ def run(name: str, io_spec: str, out: Path, duration: float | None, faults: tupl
     if al is not None:
         click.echo("  alarms: " + ("none" if not al else "; ".join(
             f"{a['kind']}:{a['target']} at {a['t_s']:.2f} s -> {a['action']}" for a in al)))
+    if m.get("stopped"):
+        sp = m["stopped"]
+        click.echo(f"  STOPPED at t = {sp['time_s']:.2f} s ({sp['phase']}): {sp['reason']}; every "
+                   f"output off, the samples up to there kept", err=True)
     if publisher is not None:
         lv = m.get("live", {})
         click.echo(f"  live: {lv.get('sent', 0)} datagrams sent, {lv.get('dropped', 0)} dropped")
@@ -229,17 +273,42 @@ def faults(circuit: str, out: Path, duration: float, watchdog_ms: float) -> None
 
 
 @rig.command("registers")
-def registers() -> None:
-    """Print the Modbus map of the virtual rig: coils and input registers, scaling, units."""
-    from pneumpc.rig.registers import NO_READING_I32, NO_READING_U32, REGISTERS
+@click.option("--export", "export", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the map as a TOML file for --map (edit addresses, types and scales to fit "
+                   "your I/O module).")
+@_MAP_OPTION
+def registers(export: Path | None, map_file: Path | None) -> None:
+    """Print the Modbus map (the virtual rig's, or --map FILE's): coils, input registers,
+    scaling, units; or --export it as TOML."""
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.rig.registers import DEFAULT_MAP, OUTPUT_KEYS, map_to_toml
 
-    click.echo("device id 1; coils 0..5 read/write (FC 1, 5, 15); input registers (FC 4), 32-bit "
-               "values high word first")
-    click.echo("coils: 0 CV1, 1 CV2, 2 EV1, 3 EV2, 4 pump A on (VC: tank pump), 5 pump B on (VC: unused)")
-    click.echo(f"no reading: u32 0x{NO_READING_U32:08X}, i32 {NO_READING_I32}")
-    click.echo(f"{'addr':>4}  {'words':>5}  {'type':<4}  {'scale':>8}  name: meaning")
-    for name, (addr, words, typ, scale, doc) in REGISTERS.items():
-        click.echo(f"{addr:>4}  {words:>5}  {typ:<4}  {scale:>8g}  {name}: {doc}")
+    m = _load_map(map_file) or DEFAULT_MAP
+    if export is not None:
+        try:
+            export.write_text(map_to_toml(m))
+        except OSError as exc:
+            raise PneumpcInputError(f"--export {str(export)!r}: cannot write it ({exc.strerror or exc})"
+                                    ) from None
+        click.echo(f"wrote {export} (edit it, then `pneumpc rig run ... --map {export}`)")
+        return
+    click.echo(f"device id {m.device_id}; coils read/write (FC 1, 5, 15); input registers (FC 4); "
+               f"SI = raw * scale + offset")
+    click.echo("coils: " + ", ".join(f"{a} {k}" for k, a in zip(OUTPUT_KEYS, m.outputs) if a >= 0)
+               + " (VC: pump_A is the tank pump, pump_B unused)")
+    click.echo("no reading: int16 -32768, uint16 65535, int32 -2147483648, uint32 0xFFFFFFFF, "
+               "float32 NaN")
+    click.echo(f"{'addr':>5}  {'words':>5}  {'type':<7}  {'order':<6}  {'scale':>8}  {'offset':>7}  "
+               f"name: meaning")
+    for s in m.sensors:
+        click.echo(f"{s.address:>5}  {s.words:>5}  {s.type:<7}  {s.order:<6}  {s.scale:>8g}  "
+                   f"{s.offset:>7g}  {s.name}: {s.doc}")
+    if m.estop is not None:
+        e = m.estop
+        click.echo(f"e-stop: {e.source} {e.address}" + (f" bit {e.bit}" if e.source ==
+                   "input_register" else "") + f", active {'high' if e.active else 'low'}")
+    else:
+        click.echo("e-stop: none (add an [estop] table to the map)")
 
 
 @rig.command("calibrate-detector")

@@ -93,12 +93,18 @@ class RigServer:
         Noise seed of the twin.
     regmap : RegisterMap, optional
         The register map to serve (``--map FILE``; default the SPEC 13 map).
+    stepped : bool
+        No real-time ticker: the twin advances one period at each read of the
+        map's first register block (after the first), as ``--io sim`` does at
+        each read. With :func:`~pneumpc.rig.runner.run_on_rig` ``realtime=False``
+        a run over real Modbus TCP is then deterministic (tests compare maps
+        with it). No watchdog in this mode.
     """
 
     def __init__(self, circuit: str, params: Any, options: Any = None, *, host: str = "127.0.0.1",
                  port: int = 5020, faults: "tuple[Fault, ...]" = (), watchdog_s: float = 0.1,
                  delay_samples: int | None = None, seed: int = 0,
-                 regmap: RegisterMap | None = None) -> None:
+                 regmap: RegisterMap | None = None, stepped: bool = False) -> None:
         if not 0.005 <= watchdog_s <= 60:
             raise PneumpcInputError(f"watchdog = {watchdog_s * 1e3:g} ms must be within 5..60000 ms")
         d = int(params.timing.d_hw) if delay_samples is None else int(delay_samples)
@@ -111,6 +117,9 @@ class RigServer:
         self._n_coils = self.regmap.n_coils
         #: the emergency-stop input is pressed (SPEC 17.2; :meth:`set_estop`)
         self.estop_pressed = False
+        self.stepped = bool(stepped)
+        self._first_block = self.regmap.blocks()[0][0]
+        self._reads = 0
         self.circuit = circuit
         self.Ts = self.twin.Ts
         self.host = host
@@ -157,7 +166,7 @@ class RigServer:
         s.settimeout(0.2)
         self._sock = s
         self.port = s.getsockname()[1]
-        for target in (self._tick_loop, self._accept_loop):
+        for target in ((self._accept_loop,) if self.stepped else (self._tick_loop, self._accept_loop)):
             th = threading.Thread(target=target, daemon=True, name=f"rig-{target.__name__}")
             th.start()
             self._threads.append(th)
@@ -239,6 +248,8 @@ class RigServer:
     def _watchdog(self, now: float) -> bool:
         """Every output off if the writer has been silent too long; True if that changed
         anything (call with the lock held)."""
+        if self.stepped:
+            return False
         if self.last_write is not None and now - self.last_write > self.watchdog_s:
             if not self.twin.coils.off or self.writer is not None:
                 if not self.twin.coils.off:
@@ -372,6 +383,11 @@ class RigServer:
                 if addr + count > self._n_regs:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                 with self.lock:
+                    if self.stepped and addr == self._first_block:
+                        if self._reads:
+                            self.twin.tick(time.perf_counter())
+                            self._regs = self._encode()
+                        self._reads += 1
                     rg = self._regs
                     regs = [rg.get(a, 0) for a in range(addr, addr + count)]
                 return bytes([fc, 2 * count]) + struct.pack(f">{count}H", *regs)
