@@ -185,7 +185,7 @@ def test_a_non_default_map_over_modbus_gives_the_default_maps_metrics(tmp_path):
 
 def test_cli_serve_and_run_with_a_map(tmp_path):
     """`rig serve --map` + `rig run --io modbus:// --map` in real time (two processes): the run
-    completes at 10 ms deadlines, prints a status line each second; --quiet prints none."""
+    completes at 10 ms deadlines and prints a status line each second."""
     import socket
 
     s = socket.socket()
@@ -205,15 +205,25 @@ def test_cli_serve_and_run_with_a_map(tmp_path):
         assert lines == ["0.00", "1.00", "2.00"], r.stderr
         m = json.loads((tmp_path / "run" / "metrics.json").read_text())
         assert m["status"] == "complete" and m["stopped"] is None and m["rmse_mm"] < 30
-        time.sleep(1.2)                      # a new session on the rig
-        q = _cli("rig", "run", "PTest5-Nm5", "--io", f"modbus://127.0.0.1:{port}", "--map",
-                 str(CUSTOM), "--out", str(tmp_path / "quiet"), "--duration", "0.5",
-                 "--no-diagnosis", "--quiet")
-        assert q.returncode == 0, q.stderr
-        assert "yd =" not in q.stderr
     finally:
         srv.terminate()
         srv.wait(timeout=10)
+
+
+def test_quiet_suppresses_the_status_line(tmp_path):
+    from click.testing import CliRunner
+
+    from pneumpc.cli import cli
+
+    outs = {}
+    for flag in ("", "--quiet"):
+        args = ["rig", "run", "PTest5-Nm5", "--io", "sim", "--out", str(tmp_path / f"r{flag}"),
+                "--duration", "0.3", "--no-diagnosis"] + ([flag] if flag else [])
+        r = CliRunner().invoke(cli, args)
+        assert r.exit_code == 0, r.output
+        outs[flag] = r.stderr
+    assert re.search(r"^  t = +0\.00 s  yd = +0\.00 mm  y = ", outs[""], flags=re.M), outs[""]
+    assert "yd =" not in outs["--quiet"] and "wrote" not in outs["--quiet"]
 
 
 # ------------------------------------------------------------------ soft limits, e-stop

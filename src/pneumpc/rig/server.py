@@ -18,7 +18,8 @@ Rules a valve terminal keeps:
   within the watchdog time) a write from another one gets exception 6
   (server device busy); reads are open to all;
 * a writer after more than a second without writes starts a new
-  **session**: the twin is put back at rest (so repeated runs start alike)
+  **session**: the twin is put back at rest once the second has passed
+  (so repeated runs start alike and pass the start check of SPEC 17.2)
   and the fault clock restarts at its first write; a controller that
   reconnects within a run keeps the rig as it is.
 
@@ -279,6 +280,11 @@ class RigServer:
                 continue
             with self.lock:
                 self._watchdog(now)
+                if self.last_write is not None and now - self.last_write > _NEW_SESSION_S \
+                        and self.twin.k_first is not None:
+                    # the session is over: back at rest now, so the next run's start check
+                    # (reads before its first write, SPEC 17.2) sees the rig it will drive
+                    self.twin.reset()
                 self.twin.tick(now)
                 self._regs = self._encode()
             nxt += Ts
