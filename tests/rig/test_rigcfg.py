@@ -414,3 +414,37 @@ def test_cli_start_check_refusals_exit_2_with_the_reading(tmp_path):
         assert srv.writer is None and srv.twin.k_first is None       # nothing was ever written
     finally:
         srv.stop()
+
+
+@pytest.mark.parametrize("estop,circuit", [
+    ({"source": "coil", "address": 9, "active": 1}, "DPC"),
+    ({"source": "input_register", "address": 40, "bit": 3, "active": 0}, "VC"),
+])
+def test_estop_sources_coil_and_register_bit_over_modbus(estop, circuit):
+    """Every e-stop source reads back through the client: idle -> False, pressed -> True
+    (active high and active low); a VC map without pump B is valid."""
+    d = tomllib.loads(map_to_toml(DEFAULT_MAP))
+    d["estop"] = estop
+    if circuit == "VC":
+        del d["outputs"]["pump_B"]
+    m = map_from_dict(d)
+    cfg = get_experiment("VTest6" if circuit == "VC" else "PTest5")
+    srv = RigServer(circuit, cfg.params, cfg.plant, port=0, regmap=m, stepped=True).start()
+    try:
+        io = ModbusIO("127.0.0.1", srv.port, circuit, 0.01, regmap=m)
+        io.open()
+        assert io.read().estop is False
+        srv.set_estop(True)
+        r = io.read()
+        assert r.estop is True and math.isfinite(r.meas.y)
+        srv.set_estop(False)
+        assert io.read().estop is False
+        io.close()
+    finally:
+        srv.stop()
+    if circuit == "DPC":
+        with pytest.raises(PneumpcConfigError, match=r"estop and outputs\.pump_A are both coil 4"):
+            map_from_dict({**d, "estop": {"source": "coil", "address": 4}})
+    else:
+        with pytest.raises(PneumpcConfigError, match="no output 'pump_B', which the DPC circuit"):
+            ModbusIO("127.0.0.1", 1, "DPC", 0.01, regmap=m)
