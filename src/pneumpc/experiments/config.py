@@ -42,6 +42,9 @@ Keys (see :func:`allowed_keys`):
   the working directory; the configuration records the absolute path and
   ``trajectory.sha256``, the hash of the file's content (a recorded hash
   that no longer matches the file is an error).
+* ``rig.*``: :class:`pneumpc.experiments.rig_options.RigOptions` fields, a
+  real rig's safety settings (``rig.soft_limits_m``, the start check; SPEC
+  17.2), used by ``pneumpc rig run`` only.
 
 Values are TOML literals (``2.0``, ``true``, ``"hold"``, ``[1, 2]``). An
 unknown key or an impossible value raises
@@ -67,6 +70,7 @@ from pneumpc.control.mpc import MPCConfig  # SPEC 19 (issue 20)
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.metrics import MetricRules
 from pneumpc.experiments.profile import Profile, check_trajectory, load_profile, resolve_trajectory_path
+from pneumpc.experiments.rig_options import RigOptions  # SPEC 17.2
 from pneumpc.experiments.trajectory import trajectory_duration
 from pneumpc.experiments.variants import READINGS, VARIANT_KEYS, VARIANTS
 from pneumpc.loop import n_samples
@@ -93,9 +97,9 @@ __all__ = [
 ]
 
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
-SECTIONS = ("controller", "plant", "params", "model", "metrics", "trajectory")
 #: the trajectory keys, applied after every other key of one call (the stroke check needs the params)
 TRAJECTORY_KEYS = ("trajectory.file", "trajectory.sha256")
+SECTIONS = ("controller", "plant", "params", "model", "metrics", "rig", "trajectory")
 
 
 #: the controller kinds of ``controller.kind`` and their settings classes (SPEC 5, 14)
@@ -181,6 +185,11 @@ class ExperimentConfig:
     trajectory : TrajectoryOptions
         A user setpoint profile (``trajectory.file``, SPEC 17.1); by default
         none: the standard trajectory.
+    rig : RigOptions
+        A real rig's safety settings for ``pneumpc rig run`` (SPEC 17.2):
+        ``soft_limits_m`` [m], ``start_check``, ``start_tolerance_m`` [m],
+        ``move_speed_m_s`` [m/s], ``move_timeout_s`` [s]. The defaults (no
+        soft limits) change no run.
     """
 
     name: str
@@ -199,6 +208,7 @@ class ExperimentConfig:
     idle_s: float = 0.0
     overrides: tuple[str, ...] = ()
     trajectory: TrajectoryOptions = field(default_factory=TrajectoryOptions)
+    rig: RigOptions = field(default_factory=RigOptions)
 
     def __post_init__(self) -> None:
         if self.circuit not in ("DPC", "VC"):
@@ -225,13 +235,14 @@ class ExperimentConfig:
         if check is not None:  # e.g. a PWM period that is not a whole number of samples
             check(self.params.timing.Ts)
         if self.trajectory.file is not None:  # SPEC 17.1: every setpoint inside the stroke
+            # (less rig.soft_limits_m where set, SPEC 17.1/17.2)
             if self.idle_s:
                 raise PneumpcConfigError(
                     f"idle_s = {self.idle_s!r} applies to the standard trajectory only; with "
                     f"trajectory.file = {self.trajectory.file!r} put the idle time in the file "
                     "(a hold segment) and leave idle_s = 0")
             g = self.params.geometry
-            check_trajectory(self.profile, g.y_min, g.y_max)
+            check_trajectory(self.profile, g.y_min, g.y_max, self.rig.soft_limits_m or None)
 
     @property
     def model_params(self) -> SystemParams:
@@ -330,6 +341,7 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
     keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
     keys += [f"trajectory.{f.name}" for f in fields(cfg.trajectory)]
+    keys += [f"rig.{f.name}" for f in fields(cfg.rig)]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
@@ -573,6 +585,7 @@ def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:
         "controller": {"kind": controller_kind(cfg.controller), **params_to_dict(cfg.controller)},
         "plant": params_to_dict(cfg.plant),
         "metrics": params_to_dict(cfg.metrics),
+        "rig": params_to_dict(cfg.rig),
         "params": params_to_dict(cfg.params),
         "model": {k: list(v) if isinstance(v, tuple) else v for k, v in cfg.model},
         # only with a user trajectory: the standard runs' records stay as they were

@@ -18,9 +18,18 @@ Rules a valve terminal keeps:
   within the watchdog time) a write from another one gets exception 6
   (server device busy); reads are open to all;
 * a writer after more than a second without writes starts a new
-  **session**: the twin is put back at rest (so repeated runs start alike)
+  **session**: the twin is put back at rest once the second has passed
+  (so repeated runs start alike and pass the start check of SPEC 17.2)
   and the fault clock restarts at its first write; a controller that
   reconnects within a run keeps the rig as it is.
+
+With a register map (``--map FILE``, :class:`~pneumpc.rig.registers.RegisterMap`,
+SPEC 17.2) the server answers at the map's device id, coil and register
+addresses, in its types, word orders and scales, so a map meant for real
+hardware can be dry-run against the twin. A map's emergency-stop input is
+served too (:meth:`RigServer.set_estop` presses it); the virtual rig only
+reports it, as a real e-stop input would, and the loop reacts (a real
+e-stop circuit should also cut the valves' power in hardware).
 
 Modbus TCP has no authentication: the server binds to 127.0.0.1 unless told
 otherwise. The server is written here rather than on pymodbus's server
@@ -41,7 +50,8 @@ from typing import Any
 
 from pneumpc.errors import PneumpcInputError
 from pneumpc.rig.faults import Fault
-from pneumpc.rig.registers import DEVICE_ID, N_COILS, N_REGISTERS, encode_registers
+from pneumpc.rig.registers import (DEFAULT_MAP, N_COILS, N_REGISTERS, RegisterMap,  # noqa: F401
+                                   encode_registers)
 from pneumpc.rig.twin import TwinEvent, TwinRig
 from pneumpc.signals import Outputs
 
@@ -82,15 +92,35 @@ class RigServer:
         :mod:`pneumpc.rig.twin`).
     seed : int
         Noise seed of the twin.
+    regmap : RegisterMap, optional
+        The register map to serve (``--map FILE``; default the SPEC 13 map).
+    stepped : bool
+        No real-time ticker: the twin advances one period at each read of the
+        map's first register block (after the first), as ``--io sim`` does at
+        each read. With :func:`~pneumpc.rig.runner.run_on_rig` ``realtime=False``
+        a run over real Modbus TCP is then deterministic (tests compare maps
+        with it). No watchdog in this mode.
     """
 
     def __init__(self, circuit: str, params: Any, options: Any = None, *, host: str = "127.0.0.1",
                  port: int = 5020, faults: "tuple[Fault, ...]" = (), watchdog_s: float = 0.1,
-                 delay_samples: int | None = None, seed: int = 0) -> None:
+                 delay_samples: int | None = None, seed: int = 0,
+                 regmap: RegisterMap | None = None, stepped: bool = False) -> None:
         if not 0.005 <= watchdog_s <= 60:
             raise PneumpcInputError(f"watchdog = {watchdog_s * 1e3:g} ms must be within 5..60000 ms")
         d = int(params.timing.d_hw) if delay_samples is None else int(delay_samples)
         self.twin = TwinRig(circuit, params, options, faults=faults, delay_samples=d, seed=seed)
+        self.regmap = regmap if regmap is not None else DEFAULT_MAP
+        self.regmap.check_circuit(circuit)
+        #: output index of each mapped coil address, and the register / coil spaces served
+        self._coil_out = {a: i for i, a in enumerate(self.regmap.outputs) if a >= 0}
+        self._n_regs = self.regmap.n_registers
+        self._n_coils = self.regmap.n_coils
+        #: the emergency-stop input is pressed (SPEC 17.2; :meth:`set_estop`)
+        self.estop_pressed = False
+        self.stepped = bool(stepped)
+        self._first_block = self.regmap.blocks()[0][0]
+        self._reads = 0
         self.circuit = circuit
         self.Ts = self.twin.Ts
         self.host = host
@@ -102,7 +132,7 @@ class RigServer:
         self.writer: int | None = None        # connection id of the active writer
         self.last_write: float | None = None  # perf_counter of its last write
         self.sessions = 0
-        self._regs = encode_registers(self._values())
+        self._regs = self._encode()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._sock: socket.socket | None = None
@@ -137,7 +167,7 @@ class RigServer:
         s.settimeout(0.2)
         self._sock = s
         self.port = s.getsockname()[1]
-        for target in (self._tick_loop, self._accept_loop):
+        for target in ((self._accept_loop,) if self.stepped else (self._tick_loop, self._accept_loop)):
             th = threading.Thread(target=target, daemon=True, name=f"rig-{target.__name__}")
             th.start()
             self._threads.append(th)
@@ -170,6 +200,47 @@ class RigServer:
         return self.twin.events
 
     # ------------------------------------------------------------------ twin
+    def set_estop(self, pressed: bool) -> None:
+        """Press (True) or release the map's emergency-stop input.
+
+        Raises
+        ------
+        PneumpcInputError
+            The map has no e-stop input.
+        """
+        if self.regmap.estop is None:
+            raise PneumpcInputError("the register map has no [estop] input; add one to press it")
+        with self.lock:
+            self.estop_pressed = bool(pressed)
+            self._regs = self._encode()
+
+    def _estop_level(self) -> int:
+        """The e-stop input's level: the active level while pressed."""
+        e = self.regmap.estop
+        return e.active if self.estop_pressed else 1 - e.active
+
+    def _encode(self) -> dict[int, int]:
+        """``{address: word}`` of the input registers (call with the lock held)."""
+        regs = self.regmap.encode(self._values())
+        e = self.regmap.estop
+        if e is not None and e.source == "input_register":
+            regs[e.address] = self._estop_level() << e.bit
+        return regs
+
+    def _coil_bits(self, addr: int, count: int) -> list[bool]:
+        """Coils ``addr..addr+count-1``: the outputs in force, the e-stop coil, else off."""
+        bits = self.twin.coils.as_tuple()
+        e = self.regmap.estop
+        out = []
+        for a in range(addr, addr + count):
+            if a in self._coil_out:
+                out.append(bool(bits[self._coil_out[a]]))
+            elif e is not None and e.source == "coil" and a == e.address:
+                out.append(bool(self._estop_level()))
+            else:
+                out.append(False)
+        return out
+
     def _values(self) -> dict[str, float]:
         status = (1 if self.tripped else 0) | (2 if self.writer is not None else 0)
         return self.twin.register_values(status=status, trips=self.trips,
@@ -178,6 +249,8 @@ class RigServer:
     def _watchdog(self, now: float) -> bool:
         """Every output off if the writer has been silent too long; True if that changed
         anything (call with the lock held)."""
+        if self.stepped:
+            return False
         if self.last_write is not None and now - self.last_write > self.watchdog_s:
             if not self.twin.coils.off or self.writer is not None:
                 if not self.twin.coils.off:
@@ -203,12 +276,17 @@ class RigServer:
                 time.sleep(min(nxt - now, 0.002))
                 with self.lock:
                     if self._watchdog(time.perf_counter()):
-                        self._regs = encode_registers(self._values())
+                        self._regs = self._encode()
                 continue
             with self.lock:
                 self._watchdog(now)
+                if self.last_write is not None and now - self.last_write > _NEW_SESSION_S \
+                        and self.twin.k_first is not None:
+                    # the session is over: back at rest now, so the next run's start check
+                    # (reads before its first write, SPEC 17.2) sees the rig it will drive
+                    self.twin.reset()
                 self.twin.tick(now)
-                self._regs = encode_registers(self._values())
+                self._regs = self._encode()
             nxt += Ts
             if time.perf_counter() > nxt + 5 * Ts:   # far behind (machine overloaded): resync
                 self.ticks_behind += 1
@@ -278,35 +356,53 @@ class RigServer:
 
     def _handle(self, unit: int, pdu: bytes, cid: int) -> bytes:
         fc = pdu[0]
-        if unit != DEVICE_ID:
+        if unit != self.regmap.device_id:
             return bytes([fc | 0x80, _EXC_GATEWAY_TARGET])
         try:
             if fc == 0x01:
                 addr, count = struct.unpack(">HH", pdu[1:5])
                 if not 1 <= count <= 2000:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                if addr + count > N_COILS:
+                if addr + count > self._n_coils:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                 with self.lock:
-                    bits = self.twin.coils.as_tuple()[addr:addr + count]
+                    bits = self._coil_bits(addr, count)
                 packed = sum(int(b) << i for i, b in enumerate(bits))
+                nbytes = (count + 7) // 8
+                return bytes([fc, nbytes]) + packed.to_bytes(nbytes, "little")
+            if fc == 0x02:       # discrete inputs: the e-stop input of a map (SPEC 17.2)
+                addr, count = struct.unpack(">HH", pdu[1:5])
+                if not 1 <= count <= 2000:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
+                e = self.regmap.estop
+                if e is None or e.source != "discrete_input" or addr + count > e.address + 1:
+                    return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
+                with self.lock:
+                    level = self._estop_level()
+                packed = level << (e.address - addr) if addr <= e.address else 0
                 nbytes = (count + 7) // 8
                 return bytes([fc, nbytes]) + packed.to_bytes(nbytes, "little")
             if fc == 0x04:
                 addr, count = struct.unpack(">HH", pdu[1:5])
                 if not 1 <= count <= 125:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                if addr + count > N_REGISTERS:
+                if addr + count > self._n_regs:
                     return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                 with self.lock:
-                    regs = self._regs[addr:addr + count]
+                    if self.stepped and addr == self._first_block:
+                        if self._reads:
+                            self.twin.tick(time.perf_counter())
+                            self._regs = self._encode()
+                        self._reads += 1
+                    rg = self._regs
+                    regs = [rg.get(a, 0) for a in range(addr, addr + count)]
                 return bytes([fc, 2 * count]) + struct.pack(f">{count}H", *regs)
             if fc in (0x05, 0x0F):
                 if fc == 0x05:
                     addr, value = struct.unpack(">HH", pdu[1:5])
                     if value not in (0xFF00, 0x0000):
                         return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                    if addr >= N_COILS:
+                    if addr >= self._n_coils:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                     new = {addr: value == 0xFF00}
                     reply = pdu[:5]
@@ -315,7 +411,7 @@ class RigServer:
                     if not 1 <= count <= 1968 or nbytes != (count + 7) // 8 \
                             or len(pdu) < 6 + nbytes:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_VALUE])
-                    if addr + count > N_COILS:
+                    if addr + count > self._n_coils:
                         return bytes([fc | 0x80, _EXC_ILLEGAL_ADDRESS])
                     raw = int.from_bytes(pdu[6:6 + nbytes], "little")
                     new = {addr + i: bool((raw >> i) & 1) for i in range(count)}
@@ -343,10 +439,11 @@ class RigServer:
             self.last_write = now
             self.tripped = False
             bits = list(self.twin.coils.as_tuple())
-            for i, b in new.items():
-                bits[i] = b
+            for a, b in new.items():
+                if a in self._coil_out:        # other coils (spare, the e-stop's) are not outputs
+                    bits[self._coil_out[a]] = b
             self.twin.write(Outputs(*bits))
-            self._regs = encode_registers(self._values())
+            self._regs = self._encode()
         return True
 
 
