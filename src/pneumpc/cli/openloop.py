@@ -10,16 +10,29 @@ import click
 from pneumpc.errors import PneumpcInputError
 
 
-def _params(set_: tuple[str, ...], params_file: Path | None):
+def _param_key(key: str) -> str:
+    """The ``SystemParams`` key of a ``--set`` key: ``params.geometry.M`` (the form ``run``
+    takes, SPEC 17.3) or the old ``geometry.M`` (still accepted, with a deprecation note, D-F3)."""
+    if key.startswith("params."):
+        return key[len("params."):]
+    click.echo(f"note: --set {key}=... is deprecated; write --set params.{key}=... "
+               "(the key prefix `pneumpc run` uses)", err=True)
+    return key
+
+
+def _params(set_: tuple[str, ...], params_file: tuple[Path, ...] | Path | None):
     from pneumpc.params import DEFAULT_PARAMS, load_params, with_overrides
 
-    base = load_params(params_file) if params_file is not None else DEFAULT_PARAMS
+    files = [params_file] if isinstance(params_file, Path) else list(params_file or ())
+    base = DEFAULT_PARAMS
+    for f in files:  # repeatable, merged left to right (SPEC 17.3)
+        base = load_params(f, base=base)
     overrides = {}
     for item in set_:
         if "=" not in item:
-            raise PneumpcInputError(f"--set {item!r} must look like KEY=VALUE, e.g. geometry.M=2.0")
+            raise PneumpcInputError(f"--set {item!r} must look like KEY=VALUE, e.g. params.geometry.M=2.0")
         k, v = item.split("=", 1)
-        overrides[k.strip()] = v.strip()
+        overrides[_param_key(k.strip())] = v.strip()
     return with_overrides(base, overrides) if overrides else base
 
 
@@ -49,16 +62,17 @@ def _options(opts: tuple[str, ...]):
               help="Output directory (timeseries.parquet, energy.json, openloop.png).")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
 @click.option("--set", "set_", multiple=True, metavar="KEY=VALUE",
-              help="Override a parameter, e.g. --set geometry.M=2.0 (repeatable).")
-@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
-              help="Start from this TOML parameter file.")
+              help="Override a parameter, e.g. --set params.geometry.M=2.0 (repeatable; the "
+                   "old form geometry.M=2.0 still works, with a deprecation note).")
+@click.option("--params", "params_file", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Start from this TOML parameter file (repeatable: merged left to right).")
 @click.option("--option", "opt", multiple=True, metavar="NAME=VALUE",
               help="Plant option, e.g. --option thermal=true --option sub_step_s=0.00025.")
 @click.option("--init", "init", multiple=True, metavar="KEY=VALUE",
               help="Initial state for reset, e.g. --init pt=200000 --init y=0.05.")
 @click.option("--no-plot", is_flag=True, help="Skip the PNG figure.")
 def openloop(circuit: str, schedule: str, out: Path, csv: bool, set_: tuple[str, ...],
-             params_file: Path | None, opt: tuple[str, ...], init: tuple[str, ...],
+             params_file: tuple[Path, ...], opt: tuple[str, ...], init: tuple[str, ...],
              no_plot: bool) -> None:
     """Run a plant open loop through a fixed mode schedule and write its time series."""
     from pneumpc.params import _parse_scalar
@@ -88,7 +102,8 @@ def openloop(circuit: str, schedule: str, out: Path, csv: bool, set_: tuple[str,
               help="Tank polytropic index for the search (default: params).")
 @click.option("--search/--no-search", default=True,
               help="Also search P_max minimising the worst residual (default: yes).")
-@click.option("--set", "set_", multiple=True, metavar="KEY=VALUE", help="Override a parameter.")
+@click.option("--set", "set_", multiple=True, metavar="KEY=VALUE",
+              help="Override a parameter, e.g. --set params.pumps.A.n_max=3000 (repeatable).")
 def calibrate(n_max: float | None, n_tank: float | None, search: bool,
               set_: tuple[str, ...]) -> None:
     """VC tank pre-charge (atmosphere -> 200 kPa, pump A) vs the published 6.43 s / 412.73 J."""

@@ -44,23 +44,36 @@ _VARIANT = click.option(
 
 
 def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
-             params_file: Path | None = None, variant: str | None = None):
-    import dataclasses
-
-    from pneumpc.experiments.config import apply_overrides, load_config_file, parse_set_options
+             params_files: Path | tuple[Path, ...] | None = None, variant: str | None = None):
+    from pneumpc.experiments.config import apply_overrides, apply_params_files, load_config_file, parse_set_options
     from pneumpc.experiments.registry import get_experiment
-    from pneumpc.params import load_params
 
     cfg = get_experiment(name)
     if variant is not None:
         cfg = apply_overrides(cfg, {"variant": variant})
-    if params_file is not None:  # model parameters, e.g. the params.toml of `pneumpc identify`
-        cfg = dataclasses.replace(cfg, params=load_params(params_file, base=cfg.params))
+    # model parameters, e.g. the params.toml of `pneumpc identify`; repeatable, merged left to
+    # right (SPEC 17.3), each file recorded in the configuration's overrides
+    cfg = apply_params_files(cfg, params_files)
     if config_file is not None:
         cfg = load_config_file(cfg, config_file)
     if sets:
         cfg = apply_overrides(cfg, parse_set_options(sets))
     return cfg
+
+
+def _name_from_config(config_file: Path | None) -> str:
+    """The experiment a configuration file is for (its ``experiment`` key)."""
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.experiments.config import read_toml
+
+    if config_file is None:
+        raise PneumpcInputError("missing experiment NAME (e.g. `pneumpc run PTest5 --out DIR`; "
+                                "`pneumpc experiments` lists them), or give --config FILE")
+    exp = read_toml(config_file).get("experiment")
+    if not isinstance(exp, str) or not exp:
+        raise PneumpcInputError(f"config file {str(config_file)!r} has no 'experiment' key; give the "
+                                f"NAME: pneumpc run NAME --config {config_file}")
+    return exp
 
 
 def _summary(m: dict[str, Any]) -> list[str]:
@@ -90,7 +103,7 @@ def _summary(m: dict[str, Any]) -> list[str]:
 
 
 @click.command("run")
-@click.argument("name")
+@click.argument("name", required=False)
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
               help="Run folder to write (metrics.json, timeseries.parquet, figures).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
@@ -98,18 +111,22 @@ def _summary(m: dict[str, Any]) -> list[str]:
                    "n_patterns=3, metrics.settle_samples=20. Repeatable.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, path_type=Path),
               help="TOML file of settings (write one with --print-config); --set applies after it.")
-@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--params", "params_file", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Model parameters as TOML (the params.toml of `pneumpc identify`, or "
-                   "`pneumpc params --export`); --config and --set apply after it.")
+                   "`pneumpc params --export`). Repeatable: merged left to right (a later file's "
+                   "keys win); --config and --set apply after them.")
 @click.option("--csv", is_flag=True, help="Also write timeseries.csv.")
 @click.option("--force", is_flag=True, help="Overwrite a run already in --out.")
 @click.option("--print-config", is_flag=True, help="Print the resolved configuration as TOML and exit.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @_VARIANT
 def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | None,
-        params_file: Path | None, csv: bool, force: bool, print_config: bool, quiet: bool,
+        params_file: tuple[Path, ...], csv: bool, force: bool, print_config: bool, quiet: bool,
         variant: str | None) -> None:
     """Run experiment NAME (PTest1..6, VTest1..6, DPC-long, VC-long, PTest5-Nm5, ...; any case).
+
+    NAME may be left out with --config FILE: the file's `experiment` key names it (the files
+    `--print-config`, `pneumpc study export` and a run's config.toml write have one).
 
     Writes OUT/metrics.json, OUT/timeseries.parquet (time series written as the run goes, so an
     interrupted run keeps what it had and is marked incomplete in OUT/status.json), OUT/NAME.png
@@ -118,6 +135,8 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     from pneumpc.errors import PneumpcInputError
     from pneumpc.experiments.config import config_to_toml
 
+    if name is None:
+        name = _name_from_config(config_file)
     cfg = _resolve(name, config_file, sets, params_file, variant)
     if print_config:
         click.echo(config_to_toml(cfg), nl=False)
@@ -165,11 +184,12 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
               "aside to NAME.failed-<time>; a run a live process is writing is never touched).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @_VARIANT
-@click.option("--params", "params_file", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--params", "params_file", multiple=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Rig parameters as TOML (`pneumpc params --export`, or the params.toml of "
-                   "`pneumpc identify`) for every run; the report lists what differs from the defaults.")
+                   "`pneumpc identify`) for every run. Repeatable: merged left to right; the report "
+                   "lists each file and what differs from the defaults.")
 def reproduce(out: Path, quick: bool, jobs: int | None, only: tuple[str, ...], csv: bool, force: bool,
-              quiet: bool, variant: str | None, params_file: Path | None) -> None:
+              quiet: bool, variant: str | None, params_file: tuple[Path, ...]) -> None:
     """Run all experiments in parallel and write the reproduction report.
 
     The main tables use the default reading ('rig'); the published tests also run under the
@@ -179,7 +199,7 @@ def reproduce(out: Path, quick: bool, jobs: int | None, only: tuple[str, ...], c
 
     with _sigterm_as_interrupt():
         s = _reproduce(out, quick=quick, jobs=jobs, force=force, names=list(only) or None, csv=csv,
-                       progress=not quiet, variant=variant, params_file=params_file)
+                       progress=not quiet, variant=variant, params_file=params_file or None)
     click.echo(f"ran {len(s.ran)} experiment(s)" + (f", reused {len(s.reused)}" if s.reused else "")
                + f" in {s.wall_time_s:.0f} s")
     click.echo(f"report: {s.report['md']} and {s.report['html']}")

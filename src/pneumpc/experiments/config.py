@@ -49,7 +49,7 @@ import json
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import tomli_w
 
@@ -81,6 +81,7 @@ __all__ = [
     "allowed_keys",
     "CONTROLLER_KINDS",
     "controller_kind",
+    "apply_params_files",
 ]
 
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
@@ -460,6 +461,27 @@ def load_config_file(cfg: ExperimentConfig, path: str | Path) -> ExperimentConfi
         raise PneumpcConfigError(f"config file {str(p)!r} is for circuit {circuit!r}, {cfg.name} is {cfg.circuit}")
     flat = {k: v for k, v in _flatten({k: v for k, v in data.items() if k not in _INFO_KEYS}).items()}
     return apply_overrides(cfg, flat)
+
+
+def apply_params_files(cfg: ExperimentConfig,
+                       paths: str | Path | Sequence[str | Path] | None) -> ExperimentConfig:
+    """``cfg`` with the parameter files ``paths`` (TOML, ``--params``) merged left to right.
+
+    Each file changes the keys it holds (a later file's keys win; the keys no file
+    holds keep ``cfg``'s value) and is recorded in ``cfg.overrides`` as
+    ``--params=PATH``, so ``config.toml`` and the report list every file
+    (SPEC 17.3).
+    """
+    from pneumpc.params import load_params
+
+    if paths is None:
+        return cfg
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    for p in paths:
+        cfg = dataclasses.replace(cfg, params=load_params(p, base=cfg.params),
+                                  overrides=(*cfg.overrides, f"--params={p}"))
+    return cfg
 
 
 def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:

@@ -70,7 +70,8 @@ class ReproduceSummary:
 
 def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
                       variant: str | None = None,
-                      params_file: str | Path | None = None) -> list[ExperimentConfig]:
+                      params_file: str | Path | Sequence[str | Path] | None = None
+                      ) -> list[ExperimentConfig]:
     """The configurations ``reproduce`` runs (``--quick``: the reduced set, long tests shortened;
     the full set adds the payload-robustness runs of the controller comparison, SPEC 14).
 
@@ -91,11 +92,9 @@ def reproduce_configs(quick: bool = False, names: Sequence[str] | None = None,
     chosen = list(names) if names else list(QUICK_SET if quick else FULL_SET)
 
     def with_params(cfg: ExperimentConfig) -> ExperimentConfig:
-        if params_file is None:
-            return cfg
-        from pneumpc.params import load_params
+        from pneumpc.experiments.config import apply_params_files
 
-        return dataclasses.replace(cfg, params=load_params(params_file, base=cfg.params))
+        return apply_params_files(cfg, params_file)  # several files: merged left to right
 
     def make(n: str, var: str | None) -> ExperimentConfig:
         cfg = get_experiment(n)
@@ -184,7 +183,7 @@ def reproduce(
     progress: bool = True,
     simulate: Callable[..., Any] | None = None,
     variant: str | None = None,
-    params_file: str | Path | None = None,
+    params_file: str | Path | Sequence[str | Path] | None = None,
 ) -> ReproduceSummary:
     """Run the experiments and write ``DIR/report.md``, ``DIR/report.html``, tables and figures.
 
@@ -208,8 +207,8 @@ def reproduce(
         Replacement closed loop (tests); must be picklable when ``jobs > 1``.
     variant : {"rig", "literal"}, optional
         Reading of the source for every run (default: the registry's, "rig").
-    params_file : path, optional
-        Rig parameters as TOML (``pneumpc params --export``, the params.toml of
+    params_file : path or sequence of paths, optional
+        Rig parameters as TOML (several: merged left to right) (``pneumpc params --export``, the params.toml of
         ``pneumpc identify``): every run uses them; the report names the file
         and lists the values that differ from the defaults.
     """
@@ -333,8 +332,11 @@ def reproduce(
             from pneumpc.report.fidelity import LITERAL_SUFFIX
 
             if params_file is not None:
-                info["rig parameters"] = (f"{params_file} ({_param_changes(configs[0].params)})"
-                                          if configs else str(params_file))
+                files = ([str(params_file)] if isinstance(params_file, (str, Path))
+                         else [str(f) for f in params_file])
+                listed = " + ".join(files)  # each file, in the order merged (SPEC 17.3)
+                info["rig parameters"] = (f"{listed} ({_param_changes(configs[0].params)})"
+                                          if configs else listed)
             lit = [c.name for c in configs if c.name.endswith(LITERAL_SUFFIX)]
             extra = [c.name for c in configs if "@" in c.name and c.name not in lit]
             main = [c.name for c in configs if not is_payload(c.name) and "@" not in c.name]
