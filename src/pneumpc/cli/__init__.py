@@ -29,6 +29,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "calibrate": ("pneumpc.cli.openloop", "calibrate", "VC tank pre-charge calibration of the pump bounds (JSON)."),
     "rig": ("pneumpc.cli.rig", "rig", "Run a rig: virtual rig over Modbus TCP, real-time loop, faults (SPEC 13)."),
     "study": ("pneumpc.cli.study", "study", "Sweeps and multi-objective tuning on Dask (SPEC 12)."),
+    "compare": ("pneumpc.cli.results", "compare",
+                "Compare finished runs: overlay figures, metrics table, compare.html (SPEC 17.3)."),
+    "export": ("pneumpc.cli.results", "export", "Export a finished run for MATLAB (.mat) or as CSV."),
+    "keys": ("pneumpc.cli.keys", "keys",
+             "List every configuration key --set accepts: type, unit, default, range, meaning."),
     "dashboard": ("pneumpc.cli.dashboard", "dashboard",
                   "Local web app: runs, compare, studies, live rig runs (SPEC 18)."),
 }

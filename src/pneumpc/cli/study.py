@@ -145,3 +145,23 @@ def calibrate_cmd(calibration_file: Path, out: Path, trials: int, from_variant: 
     click.echo(json.dumps(info["best"], default=str))
     click.echo(f"results: {out / 'trials.parquet'}, {out / 'best.toml'}, {out / 'ablation.csv'}",
                err=True)
+
+
+@study.command("export")
+@click.argument("study_dir", type=click.Path(path_type=Path, file_okay=False, exists=True))
+@click.option("--trial", type=int, default=None,
+              help="The row to export: a tune's trial number, or a study's row number (0 = first).")
+@click.option("--best", "best", default=None, metavar="METRIC",
+              help="Export the complete (tune: feasible), non-stalled row with the smallest METRIC, "
+                   "e.g. rmse_mm or energy_system_J.")
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path, dir_okay=False),
+              help="The configuration file to write (TOML); run it with `pneumpc run --config FILE`.")
+def export_cmd(study_dir: Path, trial: int | None, best: str | None, out: Path) -> None:
+    """Write a study's or tune's chosen row as a runnable configuration (SPEC 17.3)."""
+    from pneumpc.studies.export import export_row
+
+    chosen = export_row(study_dir, out, trial=trial, best=best)
+    r = chosen.row
+    click.echo(f"wrote {chosen.path}: trial {chosen.trial} of {chosen.cfg.name} "
+               f"(rmse_mm {r.get('rmse_mm')}, energy_system_J {r.get('energy_system_J')})")
+    click.echo(f"run it: pneumpc run --config {chosen.path} --out DIR", err=True)

@@ -32,7 +32,7 @@ RESULT_SHAPING: tuple[str, ...] = (
 #: what does not (presentation, orchestration, hardware I/O, benchmarks, identification); listed
 #: so that every part of the package is classified (a test checks it: a new folder needs a decision)
 NOT_RESULT_SHAPING: tuple[str, ...] = (
-    "_numba_cache.py", "runs/figures.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
+    "_numba_cache.py", "runs/figures.py", "runs/compare.py", "runs/export.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
     "dashboard/", "cli/",
 )
 
