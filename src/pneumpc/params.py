@@ -160,7 +160,7 @@ class Geometry:
 
     A_a: float = _p(math.pi * 0.012**2, "m^2", "given", "piston area, chamber A (24 mm bore)")
     A_rod: float = _p(math.pi * 0.003175**2, "m^2", "assumed", "rod area (6.35 mm rod)")
-    L: float = _p(0.127, "m", "given", "stroke")
+    L: float = _p(0.127, "m", "given", "stroke: travel of the carriage between the end stops")
     y_min: float = _p(0.0, "m", "given", "retracted hard stop y_a0 (SPEC 2.1 [resolved])")
     y_max: float = _p(0.12, "m", "given", "extended hard stop y_b0")
     V_a0: float = _p(5e-6, "m^3", "assumed", "dead volume of chamber A (tubes, fittings)")

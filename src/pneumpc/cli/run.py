@@ -133,13 +133,13 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     and OUT/config.toml. `pneumpc experiments` lists the names.
     """
     from pneumpc.errors import PneumpcInputError
-    from pneumpc.experiments.config import config_to_toml
+    from pneumpc.experiments.keys import commented_toml
 
     if name is None:
         name = _name_from_config(config_file)
     cfg = _resolve(name, config_file, sets, params_file, variant)
     if print_config:
-        click.echo(config_to_toml(cfg), nl=False)
+        click.echo(commented_toml(cfg), nl=False)  # each key's unit as a comment (SPEC 17.3)
         return
     if out is None:
         raise PneumpcInputError("missing --out DIR: the folder the run is written to")

@@ -35,9 +35,9 @@ class DVMPCConfig:
     Attributes
     ----------
     Nm : int
-        Moves in the horizon (each one mode) [-].
+        Moves in the horizon (each one mode) [-], >= 1.
     Ndelta : int
-        Steps each move is held [samples].
+        Steps each move is held [samples], >= 1.
     Np : int or None
         Prediction horizon [samples]; derived as ``Nm * Ndelta`` when None,
         otherwise it must equal that product.

@@ -116,7 +116,8 @@ class ExperimentConfig:
     description : str
         What the experiment is and where it comes from.
     n_patterns : int
-        Cycloidal patterns of the setpoint (2 for the 7.5 s tests).
+        Cycloidal patterns of the setpoint (2 for the 7.5 s tests) [-], 0..1000
+        (0: the first step and its dwell only, 1.5 s).
     controller : DVMPCConfig, SMCConfig or PIDConfig
         DVMPC settings (Nm, Ndelta, weights, solver).
     plant : PlantOptions
@@ -126,10 +127,12 @@ class ExperimentConfig:
     metrics : MetricRules
         Thresholds of the SSE flags and settling rules.
     seed : int
-        Seed of the measurement noise.
-    variant : str
-        ``"rig"`` or ``"literal"``: the reading of the source this
-        configuration started from (:mod:`pneumpc.experiments.variants`).
+        Seed of the measurement noise [-], >= 0.
+    variant : {"rig", "rig-0.2", "literal"}
+        The reading of the source this configuration started from
+        (:mod:`pneumpc.experiments.variants`); setting it sets every key of
+        that reading, before any other key. The registry's experiments use
+        ``"rig"`` (the default reading, calibrated, SPEC 16).
     model : tuple of (str, value)
         Overrides of the controller's copy of ``params`` (dotted
         :class:`~pneumpc.params.SystemParams` keys, in order); the plant
@@ -140,8 +143,8 @@ class ExperimentConfig:
     long : bool
         A long-duration comparison test (SPEC 6.3).
     idle_s : float
-        Idle gap after each pattern [s], the setpoint holding 30 mm (SPEC 9,
-        duty cycles; 0 = the standard trajectory). At most 3600 s.
+        Idle gap after each pattern [s], 0..3600: the setpoint holding 30 mm
+        (SPEC 9, duty cycles; 0 = the standard trajectory).
     overrides : tuple of str
         The ``KEY=VALUE`` changes applied to the registry entry, in order.
     """
@@ -268,8 +271,9 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     cfg = cfg or ExperimentConfig("x", "DPC", "", 2, DVMPCConfig())
     keys = list(TOP_LEVEL_KEYS)
     keys += ["controller.kind"] + [f"controller.{f.name}" for f in fields(cfg.controller)]
-    keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
-    keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
+    for section in SECTIONS:  # every one-level section (plant, metrics, and any added later)
+        if section not in ("controller", "params", "model"):
+            keys += [f"{section}.{f.name}" for f in fields(getattr(cfg, section))]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
