@@ -26,7 +26,7 @@ SRC = Path(pneumpc.__file__).resolve().parent
 
 #: layer of each top-level name under pneumpc (a package or a module)
 LAYERS: dict[str, int] = {
-    "errors": 0, "params": 0, "modes": 0, "signals": 0, "_version": 0, "_numba_cache": 0, "data": 0,
+    "errors": 0, "params": 0, "readings": 0, "modes": 0, "signals": 0, "_version": 0, "_numba_cache": 0, "data": 0,
     "models": 1,
     "plant": 2,
     "control": 3,

@@ -22,6 +22,7 @@ All values are SI (Pa absolute, m, s, kg, K, W, J); motor speed is in RPM.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -31,6 +32,7 @@ from typing import Any, Iterable, Mapping
 import tomli_w
 
 from pneumpc.errors import PneumpcConfigError
+from pneumpc.readings import DEFAULT_VARIANT, reading_changes
 
 __all__ = [
     "Gas",
@@ -45,6 +47,7 @@ __all__ = [
     "TankThresholds",
     "SystemParams",
     "DEFAULT_PARAMS",
+    "reading_params",
     "VALVE_NAMES",
     "load_params",
     "save_params",
@@ -600,3 +603,13 @@ def field_info(obj: Any, prefix: str = "") -> list[dict[str, Any]]:
                 }
             )
     return rows
+
+
+@functools.lru_cache(maxsize=8)
+def reading_params(variant: str = DEFAULT_VARIANT) -> SystemParams:
+    """The rig's parameters under reading ``variant`` (SPEC 10.2, 16, 17.3): :data:`DEFAULT_PARAMS`
+    (the printed SPEC 2 values) with the ``params.*`` keys of that reading
+    (:mod:`pneumpc.readings`; ``"rig"``, the default, is the calibrated twin: dead volumes and
+    moving mass of D-K3). What the plants and controllers use when no ``params`` is given."""
+    changes = reading_changes(variant, "params")
+    return with_overrides(DEFAULT_PARAMS, changes) if changes else DEFAULT_PARAMS

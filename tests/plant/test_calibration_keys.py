@@ -9,7 +9,18 @@ import pytest
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.models.pump import time_scaled_arx
 from pneumpc.params import DEFAULT_PARAMS
-from pneumpc.plant import DPCPlant, PlantOptions, VCPlant
+from pneumpc.plant import DPCPlant as _DPCPlant, PlantOptions, VCPlant as _VCPlant
+
+# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-F6)
+class DPCPlant(_DPCPlant):
+    def __init__(self, params=None, options=None, **kw):
+        super().__init__(params, options, **{"variant": "literal", **kw})
+
+
+class VCPlant(_VCPlant):
+    def __init__(self, params=None, options=None, **kw):
+        super().__init__(params, options, **{"variant": "literal", **kw})
+
 
 ARX_A = DEFAULT_PARAMS.pumps.A.arx
 

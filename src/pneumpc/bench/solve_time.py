@@ -29,6 +29,7 @@ from typing import Any, Callable
 import numpy as np
 
 from pneumpc.control.config import DVMPCConfig
+from pneumpc.params import DEFAULT_PARAMS
 from pneumpc.control.dvmpc import DVMPC3P, DVMPC3V
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver, SolverResult
 
@@ -87,9 +88,11 @@ def record_problems(circuit: str, nm: int, ndelta: int, n_steps: int = 750,
 
     ckeys, pkeys = _reading(variant)
     cfg = DVMPCConfig(Nm=nm, Ndelta=ndelta, solver="bnb", **WEIGHTS[circuit], **ckeys)
-    ctrl = DVMPC3P(cfg) if circuit == "DPC" else DVMPC3V(cfg)
+    # the printed parameters, as the recorded benchmark figures were made (the reading's
+    # params.* keys are not applied here)
+    ctrl = DVMPC3P(cfg, DEFAULT_PARAMS) if circuit == "DPC" else DVMPC3V(cfg, DEFAULT_PARAMS)
     opts = PlantOptions().replace(**pkeys)
-    plant = DPCPlant(options=opts) if circuit == "DPC" else VCPlant(options=opts)
+    plant = DPCPlant(DEFAULT_PARAMS, opts) if circuit == "DPC" else VCPlant(DEFAULT_PARAMS, opts)
     ctrl.warmup()
     rec = _Recorder(ctrl.solver)
     ctrl.solver = rec

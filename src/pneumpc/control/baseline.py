@@ -41,7 +41,7 @@ import numpy as np
 from pneumpc.control.estimator import VelocityEstimator
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.models import pump_mass_flow, valve_mass_flow
-from pneumpc.params import DEFAULT_PARAMS, SystemParams
+from pneumpc.params import DEFAULT_PARAMS, SystemParams, reading_params
 from pneumpc.signals import Y_MARGIN_M, Measurement, check_measurement
 
 __all__ = ["BaselineInfo", "BaselineController", "M1", "M2", "M3", "M4", "M5"]
@@ -139,7 +139,8 @@ class BaselineController:
         The controller's settings (validated, frozen).
     params : SystemParams, optional
         Rig parameters: ``timing`` (Ts, delay), ``geometry`` (travel limits
-        of the plausibility check), ``gas.P_atm`` [Pa].
+        of the plausibility check), ``gas.P_atm`` [Pa]; if omitted, the
+        default reading's (:func:`pneumpc.params.reading_params`).
     circuit : {"DPC", "VC"}
         The circuit controlled.
     """
@@ -147,7 +148,9 @@ class BaselineController:
     kind: ClassVar[str]
     _config_cls: ClassVar[type]
 
-    def __init__(self, config: Any, params: SystemParams = DEFAULT_PARAMS, circuit: str = "DPC") -> None:
+    def __init__(self, config: Any, params: SystemParams | None = None, circuit: str = "DPC") -> None:
+        if params is None:  # the default reading's rig, as the command line (SPEC 17.3, D-F6)
+            params = reading_params()
         if not isinstance(config, self._config_cls):
             raise PneumpcConfigError(
                 f"config must be a {self._config_cls.__name__}, got {type(config).__name__}")

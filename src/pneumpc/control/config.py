@@ -11,6 +11,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from pneumpc.errors import PneumpcConfigError
+from pneumpc.readings import DEFAULT_VARIANT, reading_changes
 
 __all__ = ["DVMPCConfig", "PTESTS", "VTESTS", "preset"]
 
@@ -265,13 +266,22 @@ VTESTS: dict[str, dict[str, Any]] = {
 }
 
 
-def preset(name: str, **changes: Any) -> DVMPCConfig:
+def preset(name: str, variant: str = DEFAULT_VARIANT, **changes: Any) -> DVMPCConfig:
     """The published settings ``name`` (``"PTest1".."PTest6"``, ``"VTest1".."VTest6"``,
-    case-insensitive), optionally changed, e.g. ``preset("PTest5", Nm=5, Ndelta=3)``."""
+    case-insensitive) under reading ``variant``, optionally changed, e.g.
+    ``preset("PTest5", Nm=5, Ndelta=3)``.
+
+    ``variant`` (SPEC 17.3, D-F6): ``"rig"`` (default, as ``pneumpc run``) adds the
+    prediction keys of the calibrated reading (``controller.*`` of
+    :data:`pneumpc.readings.CALIBRATED_CHANGES`: pump model, delay, friction rule);
+    ``"literal"`` is the printed table alone (pneumpc 0.1.0). The published weights and
+    horizons are never changed by a reading; ``changes`` apply last.
+    """
     table = {k.lower(): v for k, v in {**PTESTS, **VTESTS}.items()}
     key = str(name).lower()
     if key not in table:
         raise PneumpcConfigError(
             f"unknown DVMPC preset {name!r}; choose one of {', '.join([*PTESTS, *VTESTS])}"
         )
-    return DVMPCConfig.from_dict(table[key]).replace(**changes) if changes else DVMPCConfig.from_dict(table[key])
+    cfg = DVMPCConfig.from_dict({**table[key], **reading_changes(variant, "controller")})
+    return cfg.replace(**changes) if changes else cfg

@@ -26,7 +26,8 @@ from pneumpc.control.pump_model import prediction_params
 from pneumpc.control.predict_nb import acceleration_at
 from pneumpc.control.solvers import SOLVERS, HorizonProblem, Solver
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
-from pneumpc.params import DEFAULT_PARAMS, SystemParams
+from pneumpc.params import SystemParams, reading_params
+from pneumpc.readings import DEFAULT_VARIANT
 from pneumpc.signals import Y_MARGIN_M, Measurement, check_measurement
 
 __all__ = ["SolveInfo", "DVMPCController", "DVMPC3P", "DVMPC3V"]
@@ -85,14 +86,21 @@ class DVMPCController:
     config : DVMPCConfig
         Horizon, weights and solver.
     params : SystemParams, optional
-        The prediction model's parameters (defaults of SPEC 2).
+        The prediction model's parameters; if omitted, the rig's under reading
+        ``variant`` (:func:`pneumpc.params.reading_params`).
+    variant : {"rig", "rig-0.2", "literal"}
+        Reading of the source for omitted ``params`` (SPEC 17.3): ``"rig"``
+        (default, as ``pneumpc run``) or ``"literal"`` (``DEFAULT_PARAMS``, SPEC 2).
     """
 
     circuit: ClassVar[str]
     _circuit_code: ClassVar[int]
     _weights: ClassVar[tuple[str, ...]]
 
-    def __init__(self, config: DVMPCConfig, params: SystemParams = DEFAULT_PARAMS) -> None:
+    def __init__(self, config: DVMPCConfig, params: SystemParams | None = None, *,
+                 variant: str = DEFAULT_VARIANT) -> None:
+        if params is None:  # the default reading, as the command line (SPEC 17.3, D-F6)
+            params = reading_params(variant)
         if not isinstance(config, DVMPCConfig):
             raise PneumpcConfigError(f"config must be a DVMPCConfig, got {type(config).__name__}")
         if not isinstance(params, SystemParams):

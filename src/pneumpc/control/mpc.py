@@ -615,14 +615,15 @@ class MPCController(BaselineController):
     ----------
     config : MPCConfig
     params : SystemParams, optional
-        The controller's model parameters.
+        The controller's model parameters; if omitted, the default reading's
+        (:func:`pneumpc.params.reading_params`, SPEC 17.3).
     circuit : {"DPC", "VC"}
     """
 
     kind = "mpc"
     _config_cls = MPCConfig
 
-    def __init__(self, config: MPCConfig, params: SystemParams = DEFAULT_PARAMS, circuit: str = "DPC") -> None:
+    def __init__(self, config: MPCConfig, params: SystemParams | None = None, circuit: str = "DPC") -> None:
         self.qp = QPProblem(config.horizon, config) if isinstance(config, MPCConfig) else None
         super().__init__(config, params, circuit)
 

@@ -25,7 +25,7 @@ __all__ = ["config_fingerprint", "source_fingerprint", "RESULT_SHAPING", "NOT_RE
 #: scoring, the fault detector (metrics.json alarms, SPEC 20), and the run-folder writer that
 #: assembles metrics.json. A folder ends in "/".
 RESULT_SHAPING: tuple[str, ...] = (
-    "__init__.py", "_version.py", "errors.py", "params.py", "modes.py", "signals.py", "data/",
+    "__init__.py", "_version.py", "errors.py", "params.py", "readings.py", "modes.py", "signals.py", "data/",
     "models/", "plant/", "control/", "diagnosis/", "loop.py", "closedloop.py", "experiments/",
     "runs/__init__.py", "runs/records.py", "runs/runner.py",
 )

@@ -131,6 +131,7 @@ def _range_of(typ: str, text: str, value: Any) -> str:
 
 
 def _clean(text: str) -> str:
+    text = re.sub(r":\w+:`~?([^`]+)`", r"`\1`", text)  # Sphinx roles as plain code
     return re.sub(r"\s+", " ", text.replace("``", "`")).strip()
 
 
@@ -208,7 +209,7 @@ def key_table(cfg: ExperimentConfig | None = None, *, kind: str | None = None) -
                                  meaning="the controller's prediction model only (the rig keeps "
                                          "params.*): " + r.meaning)
              for r in rows if r.key.startswith("params.")]
-    rig = READINGS.get(DEFAULT_VARIANT, {})
+    rig = {**READINGS.get(DEFAULT_VARIANT, {}), "variant": DEFAULT_VARIANT}  # what the registry uses
     return [dataclasses.replace(r, rig=rig[r.key]) if r.key in rig else r for r in rows]
 
 

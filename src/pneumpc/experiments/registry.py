@@ -49,7 +49,8 @@ def _describe(circuit: str, c) -> str:
 
 def _entry(name: str, circuit: str) -> ExperimentConfig:
     vc = circuit == "VC"
-    controller = preset(name)  # the published table, SPEC 6.2 (pneumpc.control.config)
+    # the published table, SPEC 6.2 (pneumpc.control.config); the reading is applied after
+    controller = preset(name, variant="literal")
     return ExperimentConfig(
         name=name,
         circuit=circuit,

@@ -649,7 +649,7 @@ def simulate_friction_runs_dvmpc(
             run_traj = np.clip((levels + rng.uniform(-2e-3, 2e-3, levels.size))[idx],
                                p.geometry.y_min + 2e-3, p.geometry.y_max - 2e-3)
             plant = VCPlant(p, PlantOptions(noise_p=pressure_noise_Pa))
-            ctrl = DVMPC3V(preset(preset_name), ctrl_params)
+            ctrl = DVMPC3V(preset(preset_name, variant="literal"), ctrl_params)
             res = simulate_closed_loop(plant, ctrl, run_traj, n_steps=traj.size)
             df = res.to_pandas()
             frames.append(pd.DataFrame({

@@ -10,13 +10,15 @@
 """
 
 from pneumpc.plant.base import Measurement, Plant
-from pneumpc.plant.options import ROD_LEAK_CONDUCTANCE, PlantOptions
+from pneumpc.plant.options import ROD_LEAK_CONDUCTANCE, PlantOptions, reading_options
+from pneumpc.readings import DEFAULT_VARIANT
 from pneumpc.plant.simulated import DPCPlant, SimulatedPlant, VCPlant
 
 __all__ = [
     "Plant",
     "Measurement",
     "PlantOptions",
+    "reading_options",
     "ROD_LEAK_CONDUCTANCE",
     "SimulatedPlant",
     "DPCPlant",
@@ -28,17 +30,19 @@ __all__ = [
 ]
 
 
-def make_plant(circuit: str, params=None, options=None, *, seed: int | None = 0):
+def make_plant(circuit: str, params=None, options=None, *, seed: int | None = 0,
+               variant: str = DEFAULT_VARIANT):
     """``DPCPlant`` or ``VCPlant`` by name ("DPC" / "VC", case-insensitive); ``seed`` is the
-    measurement-noise seed of :meth:`~pneumpc.plant.simulated.SimulatedPlant.reset`."""
+    measurement-noise seed of :meth:`~pneumpc.plant.simulated.SimulatedPlant.reset`.
+    ``params`` / ``options`` left out are those of reading ``variant`` (default ``"rig"``, as
+    ``pneumpc run``; ``variant="literal"`` for the printed models, SPEC 17.3)."""
     from pneumpc.errors import PneumpcConfigError
-    from pneumpc.params import DEFAULT_PARAMS
 
     c = str(circuit).upper()
     cls = {"DPC": DPCPlant, "VC": VCPlant}.get(c)
     if cls is None:
         raise PneumpcConfigError(f"unknown circuit {circuit!r}; choose 'DPC' or 'VC'")
-    return cls(params if params is not None else DEFAULT_PARAMS, options, seed=seed)
+    return cls(params, options, seed=seed, variant=variant)
 
 
 def __getattr__(name):  # lazy: open-loop tools pull in pandas/matplotlib

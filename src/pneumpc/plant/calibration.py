@@ -118,7 +118,7 @@ def precharge(params: SystemParams = DEFAULT_PARAMS, options: Any = None, *,
     """
     from pneumpc.plant.simulated import VCPlant
 
-    plant = VCPlant(params, options)
+    plant = VCPlant(params, options, variant="literal")  # omitted options: the printed twin (SPEC 2.6)
     m = plant.reset()
     t_true = math.nan
     n = int(round(max_time_s / plant.Ts))

@@ -14,8 +14,9 @@ from typing import Any
 
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.params import _fail, _finite, _nonneg, _p, _positive
+from pneumpc.readings import DEFAULT_VARIANT, reading_changes
 
-__all__ = ["PlantOptions", "ROD_LEAK_CONDUCTANCE", "TANK_LEAK_CONDUCTANCE_STUDY"]
+__all__ = ["PlantOptions", "ROD_LEAK_CONDUCTANCE", "TANK_LEAK_CONDUCTANCE_STUDY", "reading_options"]
 
 #: Rod-seal leak conductance of chamber B [m^3/(s Pa)] (assumed; docs/plant.md):
 #: with all valves closed at Pb ~ 300 kPa and F_p at the friction limit the payload
@@ -162,3 +163,10 @@ class PlantOptions:
                 f"sub-steps; choose Ts/N, e.g. {Ts / max(1, round(Ts / h)):g}"
             )
         return int(n)
+
+
+def reading_options(variant: str = DEFAULT_VARIANT) -> PlantOptions:
+    """The simulator options of reading ``variant`` (SPEC 10.2, 16, 17.3): ``PlantOptions()``
+    (the literal twin) with that reading's ``plant.*`` keys (:mod:`pneumpc.readings`; ``"rig"``,
+    the default, is the calibrated twin). What the plants use when no ``options`` is given."""
+    return PlantOptions().replace(**reading_changes(variant, "plant"))

@@ -21,10 +21,11 @@ from pneumpc.models.cylinder import volume_a, volume_b
 from pneumpc.models.packed import pack
 from pneumpc.models.pump import time_scaled_arx
 from pneumpc.modes import MODE_VALVES, N_MODES, mode_index
-from pneumpc.params import DEFAULT_PARAMS, VALVE_NAMES, SystemParams
+from pneumpc.params import VALVE_NAMES, SystemParams, reading_params
 from pneumpc.plant import _kernel as kn
 from pneumpc.plant.base import Measurement, Plant
-from pneumpc.plant.options import PlantOptions
+from pneumpc.plant.options import PlantOptions, reading_options
+from pneumpc.readings import DEFAULT_VARIANT
 
 __all__ = ["SimulatedPlant", "DPCPlant", "VCPlant"]
 
@@ -38,14 +39,20 @@ class SimulatedPlant(Plant):
 
     Parameters
     ----------
-    params : SystemParams
-        Rig parameters (SPEC 2, 3); the published defaults if omitted.
-    options : PlantOptions
+    params : SystemParams, optional
+        Rig parameters (SPEC 2, 3); if omitted, those of reading ``variant``
+        (:func:`pneumpc.params.reading_params`).
+    options : PlantOptions, optional
         Simulator options (sub-step, leakage, thermal model, noise,
-        mismatch factors).
+        mismatch factors); if omitted, those of reading ``variant``
+        (:func:`pneumpc.plant.options.reading_options`).
     seed : int or None
         Seed of the measurement noise when :meth:`reset` is given none
         (default 0; an experiment passes its ``seed``).
+    variant : {"rig", "rig-0.2", "literal"}
+        The reading of the source for what is left out (SPEC 17.3): ``"rig"``
+        (default, the calibrated twin ``pneumpc run`` simulates) or
+        ``"literal"`` (the printed models, ``DEFAULT_PARAMS`` and ``PlantOptions()``).
 
     Attributes
     ----------
@@ -61,13 +68,18 @@ class SimulatedPlant(Plant):
     circuit: ClassVar[str] = ""
     _dpc: ClassVar[bool] = False
 
-    def __init__(self, params: SystemParams = DEFAULT_PARAMS,
-                 options: PlantOptions | None = None, *, seed: int | None = 0) -> None:
+    def __init__(self, params: SystemParams | None = None,
+                 options: PlantOptions | None = None, *, seed: int | None = 0,
+                 variant: str = DEFAULT_VARIANT) -> None:
+        # what is left out comes from reading `variant`: the default reading ('rig', the
+        # calibrated twin) as `pneumpc run` uses, 'literal' opt-in (SPEC 17.3, D-F6)
+        if params is None:
+            params = reading_params(variant)
+        if options is None:
+            options = reading_options(variant)
         if not isinstance(params, SystemParams):
             raise PneumpcConfigError(
                 f"params must be a pneumpc.params.SystemParams, got {type(params).__name__}")
-        if options is None:
-            options = PlantOptions()
         if not isinstance(options, PlantOptions):
             raise PneumpcConfigError(
                 f"options must be a pneumpc.plant.PlantOptions, got {type(options).__name__}")
