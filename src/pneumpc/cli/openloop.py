@@ -20,11 +20,12 @@ def _param_key(key: str) -> str:
     return key
 
 
-def _params(set_: tuple[str, ...], params_file: tuple[Path, ...] | Path | None):
-    from pneumpc.params import DEFAULT_PARAMS, load_params, with_overrides
+def _params(set_: tuple[str, ...], params_file: tuple[Path, ...] | Path | None,
+            variant: str = "literal"):
+    from pneumpc.params import load_params, reading_params, with_overrides
 
     files = [params_file] if isinstance(params_file, Path) else list(params_file or ())
-    base = DEFAULT_PARAMS
+    base = reading_params(variant)
     for f in files:  # repeatable, merged left to right (SPEC 17.3)
         base = load_params(f, base=base)
     overrides = {}
@@ -36,9 +37,9 @@ def _params(set_: tuple[str, ...], params_file: tuple[Path, ...] | Path | None):
     return with_overrides(base, overrides) if overrides else base
 
 
-def _options(opts: tuple[str, ...]):
+def _options(opts: tuple[str, ...], variant: str = "literal"):
     from pneumpc.params import _parse_scalar
-    from pneumpc.plant import PlantOptions
+    from pneumpc.plant import reading_options
 
     changes = {}
     for item in opts:
@@ -50,7 +51,7 @@ def _options(opts: tuple[str, ...]):
         if isinstance(val, int) and not isinstance(val, bool):
             val = float(val)
         changes[k.strip()] = val
-    return PlantOptions().replace(**changes)
+    return reading_options(variant).replace(**changes)
 
 
 @click.command("openloop")
@@ -71,15 +72,19 @@ def _options(opts: tuple[str, ...]):
 @click.option("--init", "init", multiple=True, metavar="KEY=VALUE",
               help="Initial state for reset, e.g. --init pt=200000 --init y=0.05.")
 @click.option("--no-plot", is_flag=True, help="Skip the PNG figure.")
+@click.option("--variant", type=click.Choice(["rig", "rig-0.2", "literal"]), default="rig", show_default=True,
+              help="Reading of the source for the rig parameters and plant options, as `pneumpc run "
+                   "--variant` (SPEC 17.3): 'rig', the calibrated twin, or 'literal', the printed models. "
+                   "--params, --set and --option apply after it.")
 def openloop(circuit: str, schedule: str, out: Path, csv: bool, set_: tuple[str, ...],
              params_file: tuple[Path, ...], opt: tuple[str, ...], init: tuple[str, ...],
-             no_plot: bool) -> None:
+             no_plot: bool, variant: str) -> None:
     """Run a plant open loop through a fixed mode schedule and write its time series."""
     from pneumpc.params import _parse_scalar
     from pneumpc.plant import make_plant, run_open_loop
 
-    params = _params(set_, params_file)
-    plant = make_plant(circuit, params, _options(opt))
+    params = _params(set_, params_file, variant)
+    plant = make_plant(circuit, params, _options(opt, variant))
     initial = {}
     for item in init:
         if "=" not in item:
