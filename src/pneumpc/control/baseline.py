@@ -42,6 +42,7 @@ from pneumpc.control.estimator import VelocityEstimator
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.models import pump_mass_flow, valve_mass_flow
 from pneumpc.params import DEFAULT_PARAMS, SystemParams, reading_params
+from pneumpc.readings import DEFAULT_VARIANT
 from pneumpc.signals import Y_MARGIN_M, Measurement, check_measurement
 
 __all__ = ["BaselineInfo", "BaselineController", "M1", "M2", "M3", "M4", "M5"]
@@ -140,7 +141,9 @@ class BaselineController:
     params : SystemParams, optional
         Rig parameters: ``timing`` (Ts, delay), ``geometry`` (travel limits
         of the plausibility check), ``gas.P_atm`` [Pa]; if omitted, the
-        default reading's (:func:`pneumpc.params.reading_params`).
+        reading ``variant``'s (:func:`pneumpc.params.reading_params`).
+    variant : {"rig", "rig-0.2", "literal"}
+        Reading of the source for omitted ``params`` (SPEC 17.3; default ``"rig"``).
     circuit : {"DPC", "VC"}
         The circuit controlled.
     """
@@ -148,9 +151,10 @@ class BaselineController:
     kind: ClassVar[str]
     _config_cls: ClassVar[type]
 
-    def __init__(self, config: Any, params: SystemParams | None = None, circuit: str = "DPC") -> None:
+    def __init__(self, config: Any, params: SystemParams | None = None, circuit: str = "DPC", *,
+                 variant: str = DEFAULT_VARIANT) -> None:
         if params is None:  # the default reading's rig, as the command line (SPEC 17.3, D-F6)
-            params = reading_params()
+            params = reading_params(variant)
         if not isinstance(config, self._config_cls):
             raise PneumpcConfigError(
                 f"config must be a {self._config_cls.__name__}, got {type(config).__name__}")

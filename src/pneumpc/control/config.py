@@ -266,7 +266,7 @@ VTESTS: dict[str, dict[str, Any]] = {
 }
 
 
-def preset(name: str, variant: str = DEFAULT_VARIANT, **changes: Any) -> DVMPCConfig:
+def preset(name: str, *, variant: str = DEFAULT_VARIANT, **changes: Any) -> DVMPCConfig:
     """The published settings ``name`` (``"PTest1".."PTest6"``, ``"VTest1".."VTest6"``,
     case-insensitive) under reading ``variant``, optionally changed, e.g.
     ``preset("PTest5", Nm=5, Ndelta=3)``.

@@ -73,6 +73,7 @@ from pneumpc.control.pid import PIDConfig
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.models import pump_mass_flow, pump_power, valve_mass_flow
 from pneumpc.params import DEFAULT_PARAMS, SystemParams
+from pneumpc.readings import DEFAULT_VARIANT
 from pneumpc.signals import Measurement
 
 __all__ = ["MPCConfig", "MPCController", "MPCInfo", "QPProblem", "LinearModel", "jacobians",
@@ -623,9 +624,10 @@ class MPCController(BaselineController):
     kind = "mpc"
     _config_cls = MPCConfig
 
-    def __init__(self, config: MPCConfig, params: SystemParams | None = None, circuit: str = "DPC") -> None:
+    def __init__(self, config: MPCConfig, params: SystemParams | None = None, circuit: str = "DPC", *,
+                 variant: str = DEFAULT_VARIANT) -> None:
         self.qp = QPProblem(config.horizon, config) if isinstance(config, MPCConfig) else None
-        super().__init__(config, params, circuit)
+        super().__init__(config, params, circuit, variant=variant)
 
     @property
     def window_length(self) -> int:
