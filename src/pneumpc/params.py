@@ -22,6 +22,7 @@ All values are SI (Pa absolute, m, s, kg, K, W, J); motor speed is in RPM.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -31,6 +32,7 @@ from typing import Any, Iterable, Mapping
 import tomli_w
 
 from pneumpc.errors import PneumpcConfigError
+from pneumpc.readings import DEFAULT_VARIANT, reading_changes
 
 __all__ = [
     "Gas",
@@ -45,6 +47,7 @@ __all__ = [
     "TankThresholds",
     "SystemParams",
     "DEFAULT_PARAMS",
+    "reading_params",
     "VALVE_NAMES",
     "load_params",
     "save_params",
@@ -160,7 +163,7 @@ class Geometry:
 
     A_a: float = _p(math.pi * 0.012**2, "m^2", "given", "piston area, chamber A (24 mm bore)")
     A_rod: float = _p(math.pi * 0.003175**2, "m^2", "assumed", "rod area (6.35 mm rod)")
-    L: float = _p(0.127, "m", "given", "stroke")
+    L: float = _p(0.127, "m", "given", "stroke: travel of the carriage between the end stops")
     y_min: float = _p(0.0, "m", "given", "retracted hard stop y_a0 (SPEC 2.1 [resolved])")
     y_max: float = _p(0.12, "m", "given", "extended hard stop y_b0")
     V_a0: float = _p(5e-6, "m^3", "assumed", "dead volume of chamber A (tubes, fittings)")
@@ -600,3 +603,13 @@ def field_info(obj: Any, prefix: str = "") -> list[dict[str, Any]]:
                 }
             )
     return rows
+
+
+@functools.lru_cache(maxsize=8)
+def reading_params(variant: str = DEFAULT_VARIANT) -> SystemParams:
+    """The rig's parameters under reading ``variant`` (SPEC 10.2, 16, 17.3): :data:`DEFAULT_PARAMS`
+    (the printed SPEC 2 values) with the ``params.*`` keys of that reading
+    (:mod:`pneumpc.readings`; ``"rig"``, the default, is the calibrated twin: dead volumes and
+    moving mass of D-K3). What the plants and controllers use when no ``params`` is given."""
+    changes = reading_changes(variant, "params")
+    return with_overrides(DEFAULT_PARAMS, changes) if changes else DEFAULT_PARAMS

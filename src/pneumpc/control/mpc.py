@@ -73,6 +73,7 @@ from pneumpc.control.pid import PIDConfig
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.models import pump_mass_flow, pump_power, valve_mass_flow
 from pneumpc.params import DEFAULT_PARAMS, SystemParams
+from pneumpc.readings import DEFAULT_VARIANT
 from pneumpc.signals import Measurement
 
 __all__ = ["MPCConfig", "MPCController", "MPCInfo", "QPProblem", "LinearModel", "jacobians",
@@ -615,16 +616,18 @@ class MPCController(BaselineController):
     ----------
     config : MPCConfig
     params : SystemParams, optional
-        The controller's model parameters.
+        The controller's model parameters; if omitted, the default reading's
+        (:func:`pneumpc.params.reading_params`, SPEC 17.3).
     circuit : {"DPC", "VC"}
     """
 
     kind = "mpc"
     _config_cls = MPCConfig
 
-    def __init__(self, config: MPCConfig, params: SystemParams = DEFAULT_PARAMS, circuit: str = "DPC") -> None:
+    def __init__(self, config: MPCConfig, params: SystemParams | None = None, circuit: str = "DPC", *,
+                 variant: str = DEFAULT_VARIANT) -> None:
         self.qp = QPProblem(config.horizon, config) if isinstance(config, MPCConfig) else None
-        super().__init__(config, params, circuit)
+        super().__init__(config, params, circuit, variant=variant)
 
     @property
     def window_length(self) -> int:

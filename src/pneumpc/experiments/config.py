@@ -59,7 +59,7 @@ import json
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import tomli_w
 
@@ -94,6 +94,7 @@ __all__ = [
     "CONTROLLER_KINDS",
     "controller_kind",
     "TrajectoryOptions",
+    "apply_params_files",
 ]
 
 TOP_LEVEL_KEYS = ("variant", "n_patterns", "idle_s", "seed", "init_in_totals")
@@ -154,7 +155,8 @@ class ExperimentConfig:
     description : str
         What the experiment is and where it comes from.
     n_patterns : int
-        Cycloidal patterns of the setpoint (2 for the 7.5 s tests).
+        Cycloidal patterns of the setpoint (2 for the 7.5 s tests) [-], 0..1000
+        (0: the first step and its dwell only, 1.5 s).
     controller : DVMPCConfig, SMCConfig or PIDConfig
         DVMPC settings (Nm, Ndelta, weights, solver).
     plant : PlantOptions
@@ -164,10 +166,12 @@ class ExperimentConfig:
     metrics : MetricRules
         Thresholds of the SSE flags and settling rules.
     seed : int
-        Seed of the measurement noise.
-    variant : str
-        ``"rig"`` or ``"literal"``: the reading of the source this
-        configuration started from (:mod:`pneumpc.experiments.variants`).
+        Seed of the measurement noise [-], >= 0.
+    variant : {"rig", "rig-0.2", "literal"}
+        The reading of the source this configuration started from
+        (:mod:`pneumpc.experiments.variants`); setting it sets every key of
+        that reading, before any other key. The registry's experiments use
+        ``"rig"`` (the default reading, calibrated, SPEC 16).
     model : tuple of (str, value)
         Overrides of the controller's copy of ``params`` (dotted
         :class:`~pneumpc.params.SystemParams` keys, in order); the plant
@@ -178,8 +182,8 @@ class ExperimentConfig:
     long : bool
         A long-duration comparison test (SPEC 6.3).
     idle_s : float
-        Idle gap after each pattern [s], the setpoint holding 30 mm (SPEC 9,
-        duty cycles; 0 = the standard trajectory). At most 3600 s.
+        Idle gap after each pattern [s], 0..3600: the setpoint holding 30 mm
+        (SPEC 9, duty cycles; 0 = the standard trajectory).
     overrides : tuple of str
         The ``KEY=VALUE`` changes applied to the registry entry, in order.
     trajectory : TrajectoryOptions
@@ -338,10 +342,9 @@ def allowed_keys(cfg: ExperimentConfig | None = None) -> list[str]:
     cfg = cfg or ExperimentConfig("x", "DPC", "", 2, DVMPCConfig())
     keys = list(TOP_LEVEL_KEYS)
     keys += ["controller.kind"] + [f"controller.{f.name}" for f in fields(cfg.controller)]
-    keys += [f"plant.{f.name}" for f in fields(cfg.plant)]
-    keys += [f"metrics.{f.name}" for f in fields(cfg.metrics)]
-    keys += [f"trajectory.{f.name}" for f in fields(cfg.trajectory)]
-    keys += [f"rig.{f.name}" for f in fields(cfg.rig)]
+    for section in SECTIONS:  # every one-level section (plant, metrics, and any added later)
+        if section not in ("controller", "params", "model"):
+            keys += [f"{section}.{f.name}" for f in fields(getattr(cfg, section))]
     from pneumpc.params import field_info
 
     keys += [f"params.{r['key']}" for r in field_info(cfg.params)]
@@ -567,6 +570,27 @@ def load_config_file(cfg: ExperimentConfig, path: str | Path) -> ExperimentConfi
     if isinstance(tf, str) and tf and not Path(tf).expanduser().is_absolute():
         flat["trajectory.file"] = str(resolve_trajectory_path(tf, p.parent))  # SPEC 17.1: the file's folder
     return apply_overrides(cfg, flat)
+
+
+def apply_params_files(cfg: ExperimentConfig,
+                       paths: str | Path | Sequence[str | Path] | None) -> ExperimentConfig:
+    """``cfg`` with the parameter files ``paths`` (TOML, ``--params``) merged left to right.
+
+    Each file changes the keys it holds (a later file's keys win; the keys no file
+    holds keep ``cfg``'s value) and is recorded in ``cfg.overrides`` as
+    ``--params=PATH``, so ``config.toml`` and the report list every file
+    (SPEC 17.3).
+    """
+    from pneumpc.params import load_params
+
+    if paths is None:
+        return cfg
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    for p in paths:
+        cfg = dataclasses.replace(cfg, params=load_params(p, base=cfg.params),
+                                  overrides=(*cfg.overrides, f"--params={p}"))
+    return cfg
 
 
 def config_to_dict(cfg: ExperimentConfig) -> dict[str, Any]:

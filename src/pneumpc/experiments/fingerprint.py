@@ -25,14 +25,14 @@ __all__ = ["config_fingerprint", "source_fingerprint", "RESULT_SHAPING", "NOT_RE
 #: scoring, the fault detector (metrics.json alarms, SPEC 20), and the run-folder writer that
 #: assembles metrics.json. A folder ends in "/".
 RESULT_SHAPING: tuple[str, ...] = (
-    "__init__.py", "_version.py", "errors.py", "params.py", "modes.py", "signals.py", "data/",
+    "__init__.py", "_version.py", "errors.py", "params.py", "readings.py", "modes.py", "signals.py", "data/",
     "models/", "plant/", "control/", "diagnosis/", "loop.py", "closedloop.py", "experiments/",
     "runs/__init__.py", "runs/records.py", "runs/runner.py",
 )
 #: what does not (presentation, orchestration, hardware I/O, benchmarks, identification); listed
 #: so that every part of the package is classified (a test checks it: a new folder needs a decision)
 NOT_RESULT_SHAPING: tuple[str, ...] = (
-    "_numba_cache.py", "runs/figures.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
+    "_numba_cache.py", "runs/figures.py", "runs/compare.py", "runs/export.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
     "dashboard/", "cli/",
 )
 
