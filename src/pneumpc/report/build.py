@@ -23,6 +23,7 @@ from typing import Any, Sequence
 import pandas as pd
 
 from pneumpc._version import __version__
+from pneumpc.params import DEFAULT_PARAMS
 from pneumpc.report.comparison import add_comparison_section
 from pneumpc.report.doc import Doc, Table, fmt, to_html, to_markdown
 from pneumpc.report.fidelity import (
@@ -42,7 +43,32 @@ from pneumpc.report.tables import (
 )
 from pneumpc.runs.figures import plot_cumulative_energy, save_figure
 
-__all__ = ["build_report", "SAVING_CYCLES", "load_run"]
+__all__ = ["build_report", "SAVING_CYCLES", "load_run", "beyond_period", "BEYOND_NOTE"]
+
+#: the note under a solve-time table that flags a solve beyond the sample period (D-P3)
+BEYOND_NOTE = (
+    "**beyond Ts**: the solve-time statistics (p99, max) that exceed the run's sample period Ts "
+    "(`params.timing.Ts`). These are wall-clock times inside a simulation that ran beside other runs "
+    "on a possibly loaded machine, so a long maximum is often pre-emption by the operating system, "
+    "not the solver; the simulation waits for the controller, so its results are unaffected. On a rig "
+    "(`pneumpc rig run`) a solve beyond Ts is an overrun: that sample gets the safe mode (all outputs "
+    "off) and the loop records it (`loop` in metrics.json); `controller.time_budget_ms` bounds the "
+    "branch and bound. Real-time figures: `pneumpc bench --json` on an idle machine.")
+
+
+def _period_ms(m: dict[str, Any]) -> float:
+    """The run's sample period Ts [ms] (``params.timing.Ts`` of its recorded config; SPEC 3: 10 ms)."""
+    ts = m.get("config", {}).get("params", {}).get("timing", {}).get("Ts")
+    return 1e3 * float(ts) if ts else 1e3 * DEFAULT_PARAMS.timing.Ts
+
+
+def beyond_period(m: dict[str, Any]) -> str:
+    """Which solve-time statistics of a run's metrics exceed its sample period: ``"**p99, max**"``,
+    ``"**max**"`` or ``"no"`` (SPEC 5.4: a solve must fit in one sample period)."""
+    ts = _period_ms(m)
+    s = m.get("solve_time_ms") or {}
+    over = [k for k in ("p99", "max") if s.get(k) is not None and s[k] == s[k] and s[k] > ts]
+    return f"**{', '.join(over)}**" if over else "no"
 
 
 def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pneumpc reproduction report",
@@ -107,6 +133,7 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
     doc.p("All runs are closed-loop simulations of the digital-twin plants (SPEC 4) driven by the "
           "DVMPC controllers (SPEC 5); positions in mm, energies in J, times in s. Metric rules "
           "and flag thresholds: `docs/experiments.md`.")
+    doc.toc()
 
     # ---------------- headline
     headline: list[str] = []
@@ -216,11 +243,12 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
             c = m.get("config", {}).get("controller", {})
             rows.append([n, c.get("Nm"), c.get("Ndelta"), c.get("Np"), m["rmse_mm"], m["msse_mm"],
                          m["mos_mm"], m["energy_J"]["system"], m["solve_time_ms"]["median"],
-                         m["solve_time_ms"]["max"], "yes" if m.get("stalled") else "no"])
+                         m["solve_time_ms"]["max"], beyond_period(m), "yes" if m.get("stalled") else "no"])
         t = Table("long_horizon", "Source settings vs long-horizon variants",
                   pd.DataFrame(rows, columns=["test", "Nm", "Ndelta", "Np", "RMSE [mm]", "MSSE [mm]",
                                               "MOS [mm]", "system energy [J]", "solve median [ms]",
-                                              "solve max [ms]", "stalled"]))
+                                              "solve max [ms]", "beyond Ts", "stalled"]),
+                  BEYOND_NOTE if any(r[-2] != "no" for r in rows) else "")
         tables.append(t)
         doc.table(t)
 
@@ -235,12 +263,15 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
             s = runs[n]["metrics"]["solve_time_ms"]
             c = runs[n]["metrics"].get("config", {}).get("controller", {})
             rows.append([n, c.get("Np"), c.get("solver"), s.get("median"), s.get("p99"), s.get("max"),
-                         s.get("mean"), runs[n]["metrics"].get("wall_time_s")])
+                         s.get("mean"), beyond_period(runs[n]["metrics"]), runs[n]["metrics"].get("wall_time_s")])
     if rows:
         doc.h(2, "Controller solve time")
-        t = Table("solve_time", "Solve time per control sample (real-time budget: 10 ms)",
+        periods = sorted({_period_ms(runs[n]["metrics"]) for n in names if n in runs})
+        budget = " / ".join(f"{fmt(p)} ms" for p in periods)
+        t = Table("solve_time", f"Solve time per control sample (real-time budget: the sample period Ts = {budget})",
                   pd.DataFrame(rows, columns=["test", "Np", "solver", "median [ms]", "p99 [ms]", "max [ms]",
-                                              "mean [ms]", "run wall time [s]"]))
+                                              "mean [ms]", "beyond Ts", "run wall time [s]"]),
+                  BEYOND_NOTE if any(r[-2] != "no" for r in rows) else "")
         tables.append(t)
         doc.table(t)
         doc.p("These are wall-clock times of each solve inside the simulation, measured while the "
