@@ -42,7 +42,7 @@ import re
 import sys
 from typing import Any
 
-__all__ = ["install", "source_hash", "hashed_files"]
+__all__ = ["install", "source_hash", "hashed_files", "cold_kernels"]
 
 _PKG = os.path.dirname(os.path.abspath(__file__))
 #: files hashed although they do not import numba (compile-time constants of kernels)
@@ -204,6 +204,47 @@ class _NumbaImportHook(importlib.abc.MetaPathFinder):
 
         loader.exec_module = exec_and_patch  # type: ignore[method-assign]
         return spec
+
+
+def cold_kernels() -> list[str]:
+    """Cached pneumpc kernels (``cache=True``) imported so far that have nothing valid on disk.
+
+    A kernel is cold when numba's cache index for it is missing or carries another source stamp
+    (:func:`source_hash` changed): its first call compiles (seconds to a minute each on a cold
+    clone) instead of loading. Used to announce the "compiling kernels (first run only)" stage
+    (issue 18, D-P5). Reads numba's private cache index; if that API is absent, every kernel
+    counts as cold (the stage is then announced although it may be quick). Does not import numba:
+    with numba not imported yet nothing is compiled or cached, and the list is empty.
+
+    Returns
+    -------
+    list of str
+        ``module.function`` of each cold kernel.
+    """
+    if "numba" not in sys.modules:
+        return []
+    from numba.core.dispatcher import Dispatcher
+
+    cold = []
+    for name, mod in list(sys.modules.items()):
+        if not (name == "pneumpc" or name.startswith("pneumpc.")) or mod is None:
+            continue
+        for attr, obj in list(vars(mod).items()):
+            if not isinstance(obj, Dispatcher) or getattr(obj, "__module__", None) != name:
+                continue
+            cache = getattr(obj, "_cache", None)
+            cache_file = getattr(cache, "_cache_file", None)
+            if cache_file is None:  # NullCache: cache=False, compiled every process by design
+                continue
+            if obj.overloads:        # compiled or loaded in this process already
+                continue
+            try:
+                warm = bool(cache_file._load_index())
+            except Exception:  # noqa: BLE001 - numba internals changed: assume the worst
+                warm = False
+            if not warm:
+                cold.append(f"{name}.{attr}")
+    return cold
 
 
 def install() -> None:

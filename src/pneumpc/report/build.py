@@ -267,7 +267,7 @@ def build_report(out_dir: str | Path, names: Sequence[str], *, title: str = "pne
     if rows:
         doc.h(2, "Controller solve time")
         periods = sorted({_period_ms(runs[n]["metrics"]) for n in names if n in runs})
-        budget = " / ".join(f"{fmt(p)} ms" for p in periods)
+        budget = " / ".join(f"{p:g} ms" for p in periods)
         t = Table("solve_time", f"Solve time per control sample (real-time budget: the sample period Ts = {budget})",
                   pd.DataFrame(rows, columns=["test", "Np", "solver", "median [ms]", "p99 [ms]", "max [ms]",
                                               "mean [ms]", "beyond Ts", "run wall time [s]"]),

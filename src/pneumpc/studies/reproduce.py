@@ -39,6 +39,7 @@ from pneumpc.experiments.config import ExperimentConfig, apply_overrides
 from pneumpc.experiments.fingerprint import config_fingerprint
 from pneumpc.runs.records import check_writable, finished_run, live_writer, move_aside, read_status
 from pneumpc.experiments.registry import FULL_SET, QUICK_OVERRIDES, QUICK_SET, get_experiment
+from pneumpc.runs.warmup import BAR_FORMAT, RunsBar, prepare_kernels
 
 __all__ = ["reproduce", "reproduce_configs", "ReproduceSummary"]
 
@@ -213,8 +214,6 @@ def reproduce(
         ``pneumpc identify``): every run uses them; the report names the file
         and lists the values that differ from the defaults.
     """
-    from tqdm import tqdm
-
     from pneumpc.report.build import build_report
 
     t0 = time.perf_counter()
@@ -267,8 +266,12 @@ def reproduce(
 
     todo.sort(key=_cost, reverse=True)
     total = sum(c.n_steps for c in todo)
-    bar = tqdm(total=total, unit="sample", desc="reproduce", disable=not progress, dynamic_ncols=True,
-               smoothing=0.05)
+    if todo and (simulate is None or (jobs > 1 and len(todo) > 1)):
+        # compile once here, announced (D-P5); forked workers inherit the compiled code, and the
+        # bar below starts after it, so its ETA is not drawn from samples simulated while compiling
+        prepare_kernels(todo, echo=(lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None)
+    bar = RunsBar(total=total, unit="sample", desc="reproduce", disable=not progress, dynamic_ncols=True,
+                  bar_format=BAR_FORMAT)
     results: dict[str, tuple[str, str]] = {}
     try:
         if jobs == 1 or len(todo) <= 1:
@@ -276,10 +279,10 @@ def reproduce(
                 bar.set_postfix_str(cfg.name)
                 name, status, msg = _run_inline(cfg, out, force or cfg.name in redo, csv, bar, simulate)
                 results[name] = (status, msg)
+                bar.runs_done += 1
                 if status == "incomplete":
                     raise KeyboardInterrupt
         else:
-            _prewarm(todo)  # compile once here; forked workers inherit the compiled code
             q = mp.Queue()
             pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), initializer=_init_worker,
                                        initargs=(q,))
@@ -296,6 +299,7 @@ def reproduce(
                     for f in done:
                         name, status, msg = f.result()
                         results[name] = (status, msg)
+                        bar.runs_done += 1
                     running = [futs[f] for f in pending if f.running()]
                     bar.set_postfix_str(",".join(running)[:60])
                 _drain(q, bar)
@@ -368,30 +372,6 @@ def _run_inline(cfg: ExperimentConfig, out: Path, force: bool, csv: bool, bar: A
         raise
     except Exception as exc:  # noqa: BLE001
         return cfg.name, "failed", f"{type(exc).__name__}: {exc}"
-
-
-def _prewarm(configs: Sequence[ExperimentConfig]) -> None:
-    """Run a few samples of each circuit's closed loop so compiled kernels exist before forking.
-
-    With a cold numba cache every worker would otherwise compile the same
-    kernels at the same time. Best effort: a failure here is left to the
-    real runs to report.
-    """
-    import dataclasses
-
-    from pneumpc.closedloop import simulate_closed_loop
-    from pneumpc.experiments.build import make_parts
-
-    seen: set[str] = set()
-    for cfg in configs:
-        if cfg.circuit in seen:
-            continue
-        seen.add(cfg.circuit)
-        try:
-            plant, ctrl, sup, sp = make_parts(dataclasses.replace(cfg, n_patterns=0))
-            simulate_closed_loop(plant, ctrl, sp, n_steps=3, supervisor=sup)
-        except Exception:  # noqa: BLE001
-            pass
 
 
 def _drain(q: Any, bar: Any) -> None:
