@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Run every command of README.md as written, in README order, and print a summary (issue 18, D-P6).
+"""Run every command of README.md as written, in README order, and print a summary (issue 18, D-P13).
 
 Each shell command of the README's code blocks (``console`` blocks: the lines after ``$ ``, with
 ``\\`` continuations; plain blocks made only of ``make ...`` lines) and its Python snippet

@@ -1,4 +1,4 @@
-"""The README's commands as scripts/readme_commands.py sees them (issue 18; D-P6).
+"""The README's commands as scripts/readme_commands.py sees them (issue 18; D-P13).
 
 The script itself runs every command in CI (.ci/run, after the suite: several of them take
 minutes); these quick checks keep its parsing and its exclusion list honest, and catch the two

@@ -212,7 +212,7 @@ def cold_kernels() -> list[str]:
     A kernel is cold when numba's cache index for it is missing or carries another source stamp
     (:func:`source_hash` changed): its first call compiles (seconds to a minute each on a cold
     clone) instead of loading. Used to announce the "compiling kernels (first run only)" stage
-    (issue 18, D-P5). Reads numba's private cache index; if that API is absent, every kernel
+    (issue 18, D-P12). Reads numba's private cache index; if that API is absent, every kernel
     counts as cold (the stage is then announced although it may be quick). Does not import numba:
     with numba not imported yet nothing is compiled or cached, and the list is empty.
 

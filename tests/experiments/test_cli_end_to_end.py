@@ -1,6 +1,7 @@
 """``pneumpc run`` and ``pneumpc reproduce`` end to end on the real plant and controllers."""
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -9,6 +10,8 @@ import time
 
 import pandas as pd
 import pytest
+
+import pneumpc
 
 import pneumpc.runs.runner as runner
 from pneumpc.cli import main
@@ -219,6 +222,15 @@ def test_reproduce_quick(tmp_path, capsys):
         assert (out / "tables" / f"{t}.csv").exists(), t
     assert (out / "figures" / "cumulative_energy.png").exists()
     assert "Energy saving of DPC over VC" in md and "Model parameters and assumptions" in md
+    # issue 18: the version, a table of contents whose every link has its anchor, markup rendered
+    assert f"pneumpc {pneumpc.__version__}, generated" in md and "**Contents**" in md
+    hrefs = re.findall(r"<a href='#([^']+)'>", html)
+    assert "summary" in hrefs and "controller-solve-time" in hrefs
+    assert set(hrefs) <= set(re.findall(r" id='([^']+)'", html))
+    # no bold left as literal asterisks outside code (flag strings such as ".**..." stay text)
+    assert not re.search(r"\*\*[A-Za-z][^*<]*\*\*", re.sub(r"<code>.*?</code>", "", html))
+    assert "<strong>" in html
+    assert "beyond Ts" in md
     # a second reproduce reuses the finished runs instead of overwriting them
     capsys.readouterr()
     assert _run(["reproduce", "--out", str(out), "--quick", "--quiet"]) == 0

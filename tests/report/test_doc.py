@@ -1,5 +1,5 @@
 """Report documents: inline Markdown in HTML cells, the table of contents, the solve-time flag
-(issue 18 item 4; D-P1, D-P2, D-P3)."""
+(issue 18 item 4; D-P8, D-P9, D-P10)."""
 
 from __future__ import annotations
 

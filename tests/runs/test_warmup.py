@@ -1,4 +1,4 @@
-"""The "compiling kernels (first run only)" stage and the honest ETA (issue 18; D-P5)."""
+"""The "compiling kernels (first run only)" stage and the honest ETA (issue 18; D-P12)."""
 
 from __future__ import annotations
 

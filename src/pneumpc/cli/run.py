@@ -130,7 +130,7 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
     from pneumpc.runs.runner import run_experiment
 
     prepare_run_dir(out, force=force)  # reported before anything is simulated
-    if not quiet:  # the compile stage is announced, not hidden behind a bar at 0 % (D-P5)
+    if not quiet:  # the compile stage is announced, not hidden behind a bar at 0 % (D-P12)
         from pneumpc.runs.warmup import prepare_kernels
 
         prepare_kernels([cfg], echo=lambda msg: click.echo(msg, err=True))

@@ -45,7 +45,7 @@ from pneumpc.runs.figures import plot_cumulative_energy, save_figure
 
 __all__ = ["build_report", "SAVING_CYCLES", "load_run", "beyond_period", "BEYOND_NOTE"]
 
-#: the note under a solve-time table that flags a solve beyond the sample period (D-P3)
+#: the note under a solve-time table that flags a solve beyond the sample period (D-P10)
 BEYOND_NOTE = (
     "**beyond Ts**: the solve-time statistics (p99, max) that exceed the run's sample period Ts "
     "(`params.timing.Ts`). These are wall-clock times inside a simulation that ran beside other runs "

@@ -1,4 +1,4 @@
-"""The "compiling kernels (first run only)" stage and an honest progress bar (issue 18, D-P5).
+"""The "compiling kernels (first run only)" stage and an honest progress bar (issue 18, D-P12).
 
 On a cold clone numba compiles the plant's and the controllers' kernels on their first call
 (a minute or two on 2 cores, see the README). Before that stage was explicit, the progress bar
@@ -99,7 +99,7 @@ def prepare_kernels(configs: Sequence[ExperimentConfig],
 
 
 class RunsBar(tqdm):
-    """A tqdm bar over simulated samples whose ETA is honest (D-P5).
+    """A tqdm bar over simulated samples whose ETA is honest (D-P12).
 
     The ETA is ``(total - n) x elapsed / n`` (the mean rate since the bar started, not tqdm's
     smoothed instantaneous rate) and is shown only once ``runs_done >= 1`` and 5 % of the samples

@@ -267,7 +267,7 @@ def reproduce(
     todo.sort(key=_cost, reverse=True)
     total = sum(c.n_steps for c in todo)
     if todo and (simulate is None or (jobs > 1 and len(todo) > 1)):
-        # compile once here, announced (D-P5); forked workers inherit the compiled code, and the
+        # compile once here, announced (D-P12); forked workers inherit the compiled code, and the
         # bar below starts after it, so its ETA is not drawn from samples simulated while compiling
         prepare_kernels(todo, echo=(lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else None)
     bar = RunsBar(total=total, unit="sample", desc="reproduce", disable=not progress, dynamic_ncols=True,
