@@ -158,8 +158,9 @@ def run(name: str, out: Path | None, sets: tuple[str, ...], config_file: Path | 
 @click.command("reproduce")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Folder for report.md, report.html, tables/, figures/ and one folder per experiment.")
-@click.option("--quick", is_flag=True, help="Reduced set: PTest5, VTest6 and shortened long tests (about 7 s; < 2 min "
-              "on a fresh clone, which compiles the kernels first).")
+@click.option("--quick", is_flag=True, help="Reduced set: PTest5, VTest6 and shortened long tests, with their "
+              "seeds and readings, 18 runs (measured 36-46 s once the kernels are compiled, 3.5 min on a fresh "
+              "clone, which compiles them first; 2 shared cores, load average ~7; README).")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes (default: number of cores).")
 @click.option("--only", "only", multiple=True, metavar="NAME", help="Run only these experiments. Repeatable.")
