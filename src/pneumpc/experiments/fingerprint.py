@@ -34,6 +34,7 @@ RESULT_SHAPING: tuple[str, ...] = (
 NOT_RESULT_SHAPING: tuple[str, ...] = (
     "_numba_cache.py", "runs/figures.py", "report/", "studies/", "bench/", "rig/", "gym.py", "ident/",
     "dashboard/", "cli/",
+    "runs/warmup.py",  # the compile stage and progress bar before runs (D-P12)
 )
 
 
