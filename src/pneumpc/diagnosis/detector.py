@@ -115,7 +115,8 @@ def parse_reactions(specs: "list[str] | tuple[str, ...]") -> dict[str, str]:
 
 
 def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: bool = False,
-            fraction: float = math.nan) -> tuple[str, str]:
+            fraction: float = math.nan, other_valve: bool = False,
+            position_frozen: bool = False) -> tuple[str, str]:
     """``(kind, target)`` from a residual pattern (the diagnosis table, docs/diagnosis.md).
 
     Parameters
@@ -132,7 +133,19 @@ def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: b
         than its model).
     fraction : float
         The chamber's residual over its exhaust valve's model flow rate [-].
+    other_valve : bool
+        In a charge (exhaust) context: the measured rates were closer to the
+        model's with *both* of the chamber's valves open than to its hold rate,
+        i.e. the valve commanded closed is open, not the one commanded open
+        closed (:class:`FaultDetector` decides it over the samples that built
+        the statistic).
+    position_frozen : bool
+        The position reading did not change while the statistic was built,
+        and the other chamber's residual grew with the opposite sign (the
+        signature of a carriage that moves behind a frozen reading).
     """
+    if position_frozen and channel in ("pa", "pb", "y"):
+        return ("stuck", "y")
     if channel in ("n_a", "n_b"):
         pump = "A" if channel == "n_a" else "B"
         return ("pump-fail", pump) if sign < 0 else ("unexplained", channel)
@@ -147,10 +160,12 @@ def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: b
         if sign < 0:
             if circuit == "DPC" and motor_low:
                 return ("pump-fail", pump)
-            return ("stuck-closed", cv)
+            return ("stuck-open", ev) if other_valve else ("stuck-closed", cv)
         return ("unexplained", channel)
     if context == "exhaust":
-        return ("stuck-closed", ev) if sign > 0 else ("unexplained", channel)
+        if sign > 0:
+            return ("stuck-open", cv) if other_valve else ("stuck-closed", ev)
+        return ("unexplained", channel)
     # hold: neither valve of the chamber commanded open
     if sign < 0:
         if channel == "pb" and abs(fraction) < LEAK_FRACTION:
@@ -212,6 +227,13 @@ class FaultDetector:
         self._gm = [0.0] * n
         # per channel and sign: evidence by context since the CUSUM last sat at 0
         self._ctx: list[list[dict[str, float]]] = [[{}, {}] for _ in range(n)]
+        # per chamber channel, sign and context: the squared normalised misfit of the two valve
+        # hypotheses (both valves closed; both open) over the samples that built the statistic
+        self._hyp: list[list[dict[str, list[float]]]] = [[{}, {}] for _ in range(n)]
+        # per channel and sign: the sample at which the statistic last left 0
+        self._since = [[0, 0] for _ in range(n)]
+        self._y_last = math.nan
+        self._y_same = 0                   # samples the position reading has not changed
         self._last = [math.nan] * n
         self._same = [0] * n
         self._motor_low = [0.0, 0.0]
@@ -237,6 +259,9 @@ class FaultDetector:
         z = self.z.tolist()
         new: list[Alarm] = []
         raw = [getattr(meas, c, math.nan) for c in CHANNELS]
+        yv = _f(raw[_IY])
+        self._y_same = self._y_same + 1 if yv == self._y_last else 0
+        self._y_last = yv
         for i, c in self._live:
             v = _f(raw[i])
             # missing reading
@@ -305,23 +330,42 @@ class FaultDetector:
         if self._gp[i] == 0.0 and self._gm[i] == 0.0 and -nu <= zi <= nu:
             return out                  # the usual fault-free sample: nothing accumulates
         ctx = self._context(c)
+        chamber = c in _CHAMBER
         for s, g in ((0, self._gp), (1, self._gm)):
             inc = (zi if s == 0 else -zi) - self._nu
+            if g[i] == 0.0 and inc > 0:
+                self._since[i][s] = self._k
             g[i] = max(0.0, g[i] + inc)
             ev = self._ctx[i][s]
             if g[i] == 0.0:
                 ev.clear()
+                if chamber:
+                    self._hyp[i][s].clear()
             elif inc > 0:
                 ev[ctx] = ev.get(ctx, 0.0) + inc
+                if chamber:
+                    self._weigh(i, s, c, ctx)
             if g[i] > self._gmax[i]:
                 self._gmax[i] = g[i]
             if g[i] > self._h[i]:
                 context = max(ev, key=ev.get) if ev else ctx
-                kind, target = self._isolate(c, 1 if s == 0 else -1, context)
+                kind, target = self._isolate(i, s, c, context)
                 out += self._raise(t, kind, target, c, float(g[i]), "cusum")
                 g[i] = 0.0
                 ev.clear()
+                if chamber:
+                    self._hyp[i][s].clear()
         return out
+
+    def _weigh(self, i: int, s: int, c: str, ctx: str) -> None:
+        """Add this sample's misfit of the two valve hypotheses of chamber ``c`` (see
+        :func:`isolate` ``other_valve``): the chamber with both valves closed (the hold rate),
+        and with both open (charge + exhaust - hold: the mass flows add, SPEC 2.2)."""
+        mr, hold, chg, exh = self.gen.valve_rates[c]
+        sc = self._scale[i]
+        e = self._hyp[i][s].setdefault(ctx, [0.0, 0.0])
+        e[0] += ((mr - hold) / sc) ** 2
+        e[1] += ((mr - (chg + exh - hold)) / sc) ** 2
 
     def skip(self) -> None:
         """A sample the loop commanded safe without judging a reading (every output off)."""
@@ -364,11 +408,23 @@ class FaultDetector:
         charge, exhaust = (1, 3) if c == "pa" else (2, 4)
         return "charge" if m == charge else ("exhaust" if m == exhaust else "hold")
 
-    def _isolate(self, c: str, sign: int, context: str) -> tuple[str, str]:
+    def _isolate(self, i: int, s: int, c: str, context: str) -> tuple[str, str]:
+        sign = 1 if s == 0 else -1
         p = 0 if c == "pa" else 1
         low = c in ("pa", "pb") and self._motor_low[p] < -0.5
+        other_valve, frozen = False, False
+        if c in _CHAMBER:
+            e = self._hyp[i][s].get(context)
+            other_valve = bool(e is not None and e[1] < e[0])
+            # a frozen position reading: unchanged since this statistic left 0, while the other
+            # chamber's residual of the opposite sign accumulates too (a carriage moving behind
+            # the reading compresses one chamber and expands the other, SPEC 2.2)
+            j = CHANNELS.index("pb" if c == "pa" else "pa")
+            g_other = self._gm[j] if s == 0 else self._gp[j]
+            frozen = self._y_same >= self._k - self._since[i][s] and g_other > 0.0
         return isolate(c, sign, context, self.circuit, motor_low=low,
-                       fraction=self.gen.exhaust_fraction.get(c, math.nan))
+                       fraction=self.gen.exhaust_fraction.get(c, math.nan),
+                       other_valve=other_valve, position_frozen=frozen)
 
     def _action(self, kind: str, target: str) -> str:
         a = self.reactions.get(f"{kind}:{target}", self.reactions.get(kind, "alarm"))
@@ -403,13 +459,19 @@ def _f(v: object) -> float:
 
 def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
                   thresholds: Thresholds | None = None, d: int | None = None,
-                  t_s: np.ndarray | None = None) -> list[Alarm]:
-    """The alarms a detector would raise on a recorded run (reactions are recorded, not played)."""
+                  t_s: np.ndarray | None = None, clock: bool = False) -> list[Alarm]:
+    """The alarms a detector would raise on a recorded run (reactions are recorded, not played).
+
+    ``t_s`` [s]: the time of each row (default: the series' ``t_s``), for the alarm times.
+    ``clock``: the readings carry that time as the rig's sample clock (a repeated or skipped
+    sample is then not judged, D-DG8); by default the rows are taken as consecutive samples.
+    """
     det = FaultDetector(circuit, params, thresholds, d=d)
     y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
     ts = np.asarray(series["t_s"], float) if t_s is None and "t_s" in series else t_s
     for k in range(y.size):
-        m = Measurement(k * det.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
+        tk = float(ts[k]) if clock and ts is not None else k * det.Ts
+        m = Measurement(tk, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
         det.update(m, None if ts is None else float(ts[k]))
         det.commanded(int(mode[k]), bool(pump[k]))
     return det.alarms

@@ -111,6 +111,7 @@ class ResidualGenerator:
 
     def reset(self) -> None:
         """At rest, every earlier command M1 with the pump off."""
+        nan = math.nan
         self._cmd: deque[tuple[int, int]] = deque([(0, 0)] * self._hist, maxlen=self._hist)
         # per pump: the motor input [RPM] of each command issued, most recent last
         self._u = [deque([0.0] * self._hist, maxlen=self._hist) for _ in range(2)]
@@ -122,6 +123,8 @@ class ResidualGenerator:
         self._n_obs = [[deque([0.0] * 4, maxlen=4) for _ in range(3)] for _ in range(2)]
         self._n_init = [False, False]
         self._same_prev = False
+        self._t_prev = math.nan
+        self.gaps = 0                              # readings not compared (clock gaps)
         self.estimator.reset()
         #: the model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`
         self.p_est = [math.nan, math.nan, math.nan]
@@ -129,6 +132,9 @@ class ResidualGenerator:
         self.in_force = {"pa": 0, "pb": 0, "pt": 0}
         #: pa/pb: the residual as a fraction of the exhaust valve's model flow rate [-]
         self.exhaust_fraction = {"pa": math.nan, "pb": math.nan}
+        #: pa/pb: (measured rate, model rate with both valves closed, with the charge valve
+        #: open, with the exhaust valve open) [Pa/s] at the last update
+        self.valve_rates = {"pa": (nan, nan, nan, nan), "pb": (nan, nan, nan, nan)}
         #: per channel: True if every candidate command agreed (no switch in the window)
         self.unambiguous = {"pa": True, "pb": True, "pt": True}
         self._trusted = {"pa": True, "pb": True, "pt": True}
@@ -142,6 +148,14 @@ class ResidualGenerator:
         cannot be judged (no previous reading, a non-finite value, not on this circuit)."""
         nan = math.nan
         z = [_f(getattr(meas, c, nan)) for c in ("y", "pa", "pb", "pt", "n_a", "n_b")]
+        # the rig's own sample clock (a Modbus reading carries the twin's counter, t = k Ts):
+        # a reading read twice (dt = 0) or after a lost sample (dt = 2 Ts) spans another time
+        # than Ts, so it is not compared with the previous one (D-DG8)
+        t = _f(getattr(meas, "t", nan))
+        gap = t == t and self._t_prev == self._t_prev and abs(t - self._t_prev - self.Ts) > 0.5 * self.Ts
+        self._t_prev = t
+        if gap:
+            self._drop_previous()
         if self.code == L.DPC:
             z[3] = nan
         r = [nan] * 6
@@ -177,8 +191,13 @@ class ResidualGenerator:
                 self.unambiguous[ch] = same
                 if ci < 2:
                     hold = rp[0][0][ci]
+                    chg = rp[CHAMBER_MODES[ch][0]][bs][ci]
                     exh = rp[CHAMBER_MODES[ch][1]][0][ci]
                     self.exhaust_fraction[ch] = best / (exh - hold) if exh != hold else nan
+                    # the valve hypotheses (isolation, docs/diagnosis.md section 4): the rate
+                    # measured, and the model's with the chamber's charge valve and its exhaust
+                    # valve each open or closed (mass flows add at one state: SPEC 2.2)
+                    self.valve_rates[ch] = (meas_rate, hold, chg, exh)
             self._same_prev = same_now
         else:
             self._same_prev = False
@@ -216,6 +235,8 @@ class ResidualGenerator:
                     best, pred = res, acc
             r[3 + p] = best
             self._n_pred[p] = pred
+        if gap:
+            r[3] = r[4] = nan                      # the observers ran one step for another span
         # position: second difference against the model's acceleration at k-1
         y = z[0]
         if prev is not None:
@@ -238,10 +259,17 @@ class ResidualGenerator:
         """A sample without a judged reading (a safe sample of the rig loop): the command is
         recorded, and the next reading has no previous one to be compared with."""
         self.commanded(mode, pump_on)
+        self._drop_previous()
+        self.gaps -= 1
+
+    def _drop_previous(self) -> None:
+        """The next reading has no previous one to be compared with."""
         self._prev = None
         self._rates_prev = None
         self._acc_prev = math.nan
         self._y2 = math.nan
+        self._same_prev = False
+        self.gaps += 1
 
     def pump_in_force(self) -> bool:
         """VC: the pump switch of the command chosen as in force at the last update."""
