@@ -163,3 +163,16 @@ def test_a_reading_read_twice_is_not_judged():
     naive = replay_alarms("DPC", dup, params=P, thresholds=th)
     assert naive, "the repeated reading should look like a fault when its clock is ignored"
     assert replay_alarms("DPC", dup, params=P, thresholds=th, clock=True) == []
+
+
+def test_isolation_table_rows_of_the_new_rules():
+    from pneumpc.diagnosis import isolate
+    # D-DG6: the valve commanded closed is open, not the one commanded open closed
+    assert isolate("pa", -1, "charge", "VC", other_valve=True) == ("stuck-open", "EV1")
+    assert isolate("pb", +1, "exhaust", "DPC", other_valve=True) == ("stuck-open", "CV2")
+    assert isolate("pb", +1, "exhaust", "DPC") == ("stuck-closed", "EV2")
+    # the DPC pump rule comes first
+    assert isolate("pa", -1, "charge", "DPC", motor_low=True, other_valve=True) == ("pump-fail", "A")
+    # D-DG7
+    assert isolate("pa", -1, "charge", "DPC", position_frozen=True) == ("stuck", "y")
+    assert isolate("n_a", -1, "-", "DPC", position_frozen=True) == ("pump-fail", "A")
