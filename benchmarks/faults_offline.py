@@ -33,6 +33,8 @@ def main() -> None:
     ap.add_argument("--extra-delay", type=int, default=0)
     ap.add_argument("--thresholds", default=None)
     ap.add_argument("--duration", type=float, default=4.0)
+    ap.add_argument("--only", default="", help="comma-separated KIND:TARGET of the campaign's faults "
+                    "to run (default: all), e.g. stuck:y,stuck-open:EV1")
     args = ap.parse_args()
 
     from pneumpc.diagnosis import FaultDetector, load_thresholds, score_detection
@@ -47,6 +49,9 @@ def main() -> None:
     Ts = float(cfg.params.timing.Ts)
     t0 = 7.4 if c == "VC" else 1.0          # fault clock: from the first write (VC: pre-charge first)
     faults = [f for f in campaign_faults(c, t0, 1.5) if not f.kind.startswith("comms")]
+    if args.only:
+        keep = {x.strip() for x in args.only.split(",") if x.strip()}
+        faults = [f for f in faults if f"{f.kind}:{f.target}" in keep]
     th = load_thresholds(c, args.thresholds)
     _, ctrl, sup, sp = make_parts(cfg)
     n_steps = n_samples(args.duration, Ts)
@@ -85,6 +90,7 @@ def main() -> None:
                      "max_abs_error_mm": float(np.max(err) * 1e3), "alarms": alarms})
     tgt = [r for r in rows[1:] if r["target_kind"]]
     doc = {"circuit": c, "experiment": cfg.name, "extra_delay_samples": args.extra_delay,
+           "only": args.only or "all",
            "thresholds": th.source, "baseline_alarms": rows[0]["alarms"],
            "target_faults": len(tgt), "target_met": sum(r["within_300ms_and_isolated"] for r in tgt),
            "faults": rows[1:], "wall_time_s": time.time() - t_begin}
