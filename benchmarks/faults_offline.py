@@ -60,7 +60,7 @@ def main() -> None:
     for f in [None, *faults]:
         tw = TwinRig(c, cfg.params, cfg.plant, faults=() if f is None else (f,), seed=cfg.seed,
                      delay_samples=int(cfg.params.timing.d_hw) + args.extra_delay)
-        det = FaultDetector(c, cfg.params, th, d=getattr(ctrl, "d", None))
+        det = FaultDetector(c, cfg.params, th)      # timing.delay, as calibrated (D-DG9)
         loop = ControlLoop(ctrl, sp, n_steps=n_steps, Ts=Ts, circuit=c, supervisor=sup,
                            diagnosis=det)
         loop.warmup()

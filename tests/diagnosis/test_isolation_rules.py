@@ -176,3 +176,38 @@ def test_isolation_table_rows_of_the_new_rules():
     # D-DG7
     assert isolate("pa", -1, "charge", "DPC", position_frozen=True) == ("stuck", "y")
     assert isolate("n_a", -1, "-", "DPC", position_frozen=True) == ("pump-fail", "A")
+
+
+# --------------------------------------------------------------- D-DG9: the detector's delay
+def test_the_recorded_modbus_baseline_raises_no_alarm_at_the_calibrated_delay():
+    """A fault-free `rig faults` baseline recorded over Modbus TCP (tests/rig/test_campaign.py,
+    2026-12-17, PTest5-Nm5, 2.5 s; the twin's counter advanced by one at every sample). With
+    the controller's prediction delay (DVMPC `delay = 1`, what the rig loop used to give the
+    detector) it raised stuck-closed:EV2 at 1.92 s; with the rig's actuation delay
+    (timing.delay = 2, what the thresholds were calibrated with) it raises nothing."""
+    import csv
+    from pathlib import Path
+
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.campaign import REFERENCE
+
+    rows = list(csv.DictReader((Path(__file__).parent / "data" / "modbus_baseline_DPC.csv").open()))
+    s = {k: np.array([float(r[k]) if r[k] != "" else math.nan for r in rows]) for k in rows[0]}
+    assert set(np.diff(s["rig_k"])) == {1.0}
+    cfg = get_experiment(REFERENCE["DPC"])
+    assert cfg.params.timing.delay == 2
+    assert replay_alarms("DPC", s, params=cfg.params, clock=True) == []
+    old = replay_alarms("DPC", s, params=cfg.params, d=1)
+    assert old and old[0].t_s == 1.92 and old[0].residual == "pb"
+
+
+def test_the_rig_loop_gives_the_detector_the_rigs_actuation_delay(tmp_path):
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.io import SimIO
+    from pneumpc.rig.runner import RigLoop
+
+    cfg = get_experiment("PTest5-Nm5")
+    io = SimIO("DPC", cfg.params, cfg.plant, seed=cfg.seed)
+    rl = RigLoop(cfg, io, tmp_path / "a", duration_s=0.05, realtime=False, figures=False)
+    assert rl.controller.d != cfg.params.timing.delay          # the case the rule is about
+    assert rl.diagnosis.gen.d == cfg.params.timing.delay

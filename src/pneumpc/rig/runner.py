@@ -245,7 +245,10 @@ class RigLoop:
         d = getattr(self.controller, "d", cfg.params.timing.delay)
         det = StuckSensorDetector(cfg.circuit, cfg.params, d)
         # the fault detector of SPEC 20 (thresholds from fault-free runs, docs/diagnosis.md)
-        self.diagnosis = (FaultDetector(cfg.circuit, cfg.params, thresholds, d=d, reactions=reactions)
+        # its commands take effect after the rig's actuation delay (timing.delay = d_sw + d_hw),
+        # the delay its thresholds were calibrated with -- not the controller's own prediction
+        # delay (DVMPC's `delay` key; 1 in the published tuning), D-DG9
+        self.diagnosis = (FaultDetector(cfg.circuit, cfg.params, thresholds, reactions=reactions)
                           if diagnosis else None)
         self.on_alarm = on_alarm
         self.loop = ControlLoop(self.controller, setpoint, n_steps=n_steps, Ts=Ts,
