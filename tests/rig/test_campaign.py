@@ -47,9 +47,7 @@ def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
     md = (tmp_path / "faults.md").read_text()
     assert "Baseline (no fault)" in md and "stuck-open:EV1" in md
     assert "Fault detection (SPEC 20)" in md
-    if doc["baseline"]["alarms"]:  # checked last, so every assertion above still runs
-        pytest.xfail("known, issue 19 open: the real-time Modbus baseline (served twin) can raise "
-                     f"a false alarm: {doc['baseline']['alarms'][:1]}; the in-process fault-free "
-                     "runs raise none (tests/diagnosis/test_fault_free.py)")
+    # the real-time Modbus baseline raises no alarm (D-DG9: the detector's delay is the rig's)
+    assert doc["baseline"]["alarms"] == [], doc["baseline"]["alarms"]
     assert (tmp_path / "faults.html").read_text().startswith("<!doctype html>")
 
