@@ -55,4 +55,9 @@ def test_mpc_benchmark_rows():
     assert r["solves"] == 40 and r["failures"] == 0 and r["max_iter"] >= r["median_iter"] > 0
     assert 0 < r["median_ms"] <= r["p99_ms"] <= r["max_ms"] and r["law_median_ms"] >= r["median_ms"]
     assert 0 < r["best_of_repeats_median_ms"] <= r["best_of_repeats_max_ms"]
+    # the deterministic account: iteration percentiles, capped solves, and a replay that repeats
+    # the loop's solves iteration for iteration (same data, same warm starts, same order)
+    assert r["median_iter"] <= r["p99_iter"] <= r["max_iter"] and r["capped"] == 0
+    assert r["replay_same_iter"] == 1.0
+    assert r["loadavg_before"] >= 0 and r["loadavg_after"] >= 0
     json.dumps(rows)

@@ -496,25 +496,37 @@ class QPProblem:
         self.solver = osqp.OSQP()
         # adaptive_rho_interval: rho is re-estimated every 25 iterations, not after a fraction of
         # the setup *time* (OSQP's default), so the iterates, hence the modes, do not depend on
-        # the machine's load (D-B11)
+        # the machine's load (D-B11). adaptive_rho_tolerance 1.5 (OSQP: 5): rho follows the
+        # residual ratio more closely; check_dualgap off: OSQP 1.x's extra duality-gap test on
+        # top of the primal and dual residual tests of the OSQP paper. With the shifted dual
+        # warm start they cut the ADMM iterations at N = 20 from p99 180 / max 290 (DPC) and
+        # 120 / 760 (VC) to 90 / 110 and 65 / 320 at the same solution accuracy (D-B12)
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=config.qp_eps,
                     eps_rel=config.qp_eps, max_iter=config.qp_max_iter, check_termination=10,
-                    adaptive_rho_interval=25)
+                    adaptive_rho_interval=25, adaptive_rho_tolerance=1.5, check_dualgap=False)
         opts.update(settings)
         self.solver.setup(self.P, self.q, self.A, self.l, self.u, **opts)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
         self._inaccurate = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
         self.last_x: np.ndarray | None = None
+        self.last_y: np.ndarray | None = None
         self.Ax = self.A.data.copy()             # the constraint values last loaded
         self.warm_x: np.ndarray | None = None    # the primal warm start last given
+        self.warm_y: np.ndarray | None = None    # the dual warm start last given
 
     def load(self, Ax: np.ndarray, q: np.ndarray, l: np.ndarray, u: np.ndarray,
-             warm_x: np.ndarray | None) -> None:
+             warm_x: np.ndarray | None, warm_y: np.ndarray | None = None) -> None:
         """Load recorded data (``Ax``, ``q``, ``l``, ``u``, warm start) as they were at a sample,
-        to time the same solve again (the benchmark's replay)."""
-        self.solver.update(Ax=Ax, q=q, l=l, u=u)
+        to time the same solve again (the benchmark's replay). The warm start is given before the
+        data, and the matrix before the vectors, as :meth:`MPCController._law` and
+        :meth:`update` do (the replay then repeats the loop's solves iteration for iteration)."""
         if warm_x is not None:
-            self.solver.warm_start(x=warm_x)
+            if warm_y is not None:
+                self.solver.warm_start(x=warm_x, y=warm_y)
+            else:
+                self.solver.warm_start(x=warm_x)
+        self.solver.update(Ax=Ax)
+        self.solver.update(q=q, l=l, u=u)
 
     def _values(self, As: np.ndarray, Bs: np.ndarray) -> np.ndarray:
         N = self.N
@@ -565,20 +577,31 @@ class QPProblem:
         d = np.asarray(res.x[self.nx:]).reshape(self.N, 4) if ok else np.zeros((self.N, 4))
         if ok:
             self.last_x = np.array(res.x)
+            self.last_y = np.array(res.y)
         return ok, d, str(res.info.status), int(res.info.iter), ms
 
     def warm_start_shifted(self, shift_s: np.ndarray) -> None:
         """Warm start from the last solution moved one sample on: states re-expressed about the
-        new linearisation point (``shift_s`` = old x0 - new x0, scaled), duties shifted."""
+        new linearisation point (``shift_s`` = old x0 - new x0, scaled), duties shifted, and the
+        multipliers of every constraint row block (model rows, duty bounds, duty sums) shifted
+        one step likewise, the last step's repeated (D-B12)."""
         if self.last_x is None:
             return
+        N = self.N
         z = self.last_x
-        s = z[:self.nx].reshape(self.N, 4)
-        d = z[self.nx:].reshape(self.N, 4)
+        s = z[:self.nx].reshape(N, 4)
+        d = z[self.nx:].reshape(N, 4)
         s_new = np.vstack([s[1:], s[-1:]]) + shift_s[None, :]
         d_new = np.vstack([d[1:], d[-1:]])
         self.warm_x = np.concatenate([s_new.ravel(), d_new.ravel()])
-        self.solver.warm_start(x=self.warm_x)
+        if self.last_y is None:
+            self.warm_y = None
+            self.solver.warm_start(x=self.warm_x)
+            return
+        y = self.last_y
+        blocks = (y[:4 * N].reshape(N, 4), y[4 * N:8 * N].reshape(N, 4), y[8 * N:].reshape(N, 1))
+        self.warm_y = np.concatenate([np.vstack([b[1:], b[-1:]]).ravel() for b in blocks])
+        self.solver.warm_start(x=self.warm_x, y=self.warm_y)
 
 
 # --------------------------------------------------------------------------
@@ -645,6 +668,7 @@ class MPCController(BaselineController):
         self._lag_a = math.exp(-self.Ts / tau)
         if self.qp is not None:
             self.qp.last_x = None
+            self.qp.last_y = None
 
     def _window(self, setpoint_window: object) -> np.ndarray:
         self._win = super()._window(setpoint_window)
