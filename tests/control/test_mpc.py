@@ -205,6 +205,45 @@ def test_the_default_tolerance_is_close_to_the_exact_optimum():
     assert ok1 and ok2 and np.abs(d1 - d2).max() < 0.05
 
 
+def test_shifted_primal_dual_warm_starts_reach_the_cold_exact_optimum():
+    """D-B12: a sequence of related QPs (a drifting state and reference), each warm started from
+    the previous solution shifted one step (primal and dual), solved with the controller's
+    settings, gives the duties of a cold, polished 1e-6 solve of the same QP."""
+    rng = np.random.default_rng(7)
+    N = 20
+    cfg = MPCConfig(w_u=30.0, pwm_period_s=0.05, w_du=0.1, w_e=30.0)       # the DPC-MPC weights
+    warm = QPProblem(N, cfg)
+    x0 = np.array([0.03, 0.0, 1.5e5, 1.5e5])
+    target = 0.07
+    prev_x0 = None
+    for k in range(25):
+        meas = Measurement(0.01 * k, x0[0], x0[2], x0[3], math.nan, 0.0, 0.0)
+        ub = input_bounds(meas, "DPC", P)
+        model = discretise(x0, ub, 0.01, P)
+        r = np.full(N, target) if k < 12 else np.full(N, 0.02)            # a setpoint step at k = 12
+        energy = mode_energy(meas, "DPC", ub, P)
+        args = (model, np.zeros(4), r, np.zeros(N), np.zeros(4), energy)
+        if prev_x0 is not None:
+            warm.warm_start_shifted((prev_x0 - x0) / STATE_SCALE)
+            assert warm.warm_y is not None and warm.warm_y.size == warm.m
+            y = warm.last_y      # the shift: step j+1's multipliers become step j's, the last kept
+            np.testing.assert_array_equal(warm.warm_y[:4 * (N - 1)], y[4:4 * N])
+            np.testing.assert_array_equal(warm.warm_y[4 * (N - 1):4 * N], y[4 * (N - 1):4 * N])
+            np.testing.assert_array_equal(warm.warm_y[8 * N:9 * N - 1], y[8 * N + 1:])
+        warm.update(*args)
+        ok, d, status, _, _ = warm.solve()
+        exact = QPProblem(N, cfg.replace(qp_eps=1e-6, qp_max_iter=100000), polishing=True)
+        exact.update(*args)
+        ok2, d2, status2, *_ = exact.solve()
+        assert ok and ok2, (k, status, status2, x0)
+        assert np.abs(d - d2).max() < 0.02, (k, np.abs(d - d2).max())
+        # move the state a little along the first step's prediction (a plausible next sample)
+        prev_x0 = x0
+        x0 = x0 + model.Ad @ np.zeros(4) + model.Bd @ d[0] + model.g
+        x0 = x0 + np.array([rng.normal() * 1e-4, rng.normal() * 1e-3, rng.normal() * 500, rng.normal() * 500])
+        x0[0] = min(max(x0[0], 0.002), 0.118)
+
+
 # --------------------------------------------------------------------------
 # the modulator (the PID-PWM rule) and the controller
 # --------------------------------------------------------------------------
