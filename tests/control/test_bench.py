@@ -21,7 +21,7 @@ def test_run_benchmark_structure_and_exactness():
         assert keys <= set(r)
         assert r["solves"] == 40 and r["Np"] == 6
     assert all(r["exact"] is True for r in rows)
-    assert "cpu_count" in res["machine"]
+    assert "cpu_count" in res["machine"] and "loadavg_1_5_15" in res["machine_before"]
     json.dumps(res)
 
 

@@ -176,13 +176,15 @@ def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "V
                   horizons: tuple[tuple[int, int], ...] | None = None, bonmin: bool = True,
                   n_steps: int | None = None, mpc: bool = True,
                   log: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the benchmark; returns ``{"results": [...], "mpc": [...], "bonmin": {...}, "machine": {...}}``.
+    """Run the benchmark; returns ``{"results": [...], "mpc": [...], "bonmin": {...}, "machine_before": {...},
+    "machine": {...}}`` (the machine, with its load average, at the start and at the end).
 
     ``quick`` uses 150 samples and the horizons (3,3), (5,3), and at most 10
     Bonmin solves. ``mpc`` adds the conventional MPC's QP solve times at the
     horizons 10/20/40 (quick: 10/20) (SPEC 19, :mod:`pneumpc.bench.mpc`).
     """
     say = log or (lambda s: None)
+    before = machine_info()   # the load when the benchmark started (``machine`` has it at the end)
     horizons = horizons or (QUICK_HORIZONS if quick else HORIZONS)
     n_steps = n_steps or (150 if quick else 750)
     results: list[dict[str, Any]] = []
@@ -234,8 +236,10 @@ def run_benchmark(*, quick: bool = False, circuits: tuple[str, ...] = ("DPC", "V
 
         say("CasADi + Bonmin, Nm=3, Ndelta=3 ...")
         out["bonmin"] = bonmin_benchmark(kept, n_max=10 if quick else 30, log=say)
+    out["machine_before"] = before
     out["machine"] = machine_info()
     out = _no_nan(out)
     out["note"] = ("wall-clock solve times on a machine possibly shared with other jobs; see "
-                   "machine.loadavg_1_5_15")
+                   "machine_before.loadavg_1_5_15 and machine.loadavg_1_5_15 (start and end; the "
+                   "MPC rows also carry loadavg_before / loadavg_after)")
     return out
