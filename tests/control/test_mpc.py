@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import scipy.optimize
+import scipy.sparse
 
 from pneumpc.control.mpc import (
     ACTIVE_MODES,
@@ -222,15 +223,22 @@ def test_shifted_primal_dual_warm_starts_reach_the_cold_exact_optimum():
         model = discretise(x0, ub, 0.01, P)
         r = np.full(N, target) if k < 12 else np.full(N, 0.02)            # a setpoint step at k = 12
         energy = mode_energy(meas, "DPC", ub, P)
-        args = (model, np.zeros(4), r, np.zeros(N), np.zeros(4), energy)
+        s0 = np.zeros(4)
+        args = (model, s0, r, np.zeros(N), np.zeros(4), energy)
+        warm.update(*args)                  # the controller's order: data, then the warm start
         if prev_x0 is not None:
-            warm.warm_start_shifted((prev_x0 - x0) / STATE_SCALE)
+            warm.warm_start_shifted((prev_x0 - x0) / STATE_SCALE, model, s0)
             assert warm.warm_y is not None and warm.warm_y.size == warm.m
             y = warm.last_y      # the shift: step j+1's multipliers become step j's, the last kept
             np.testing.assert_array_equal(warm.warm_y[:4 * (N - 1)], y[4:4 * N])
             np.testing.assert_array_equal(warm.warm_y[4 * (N - 1):4 * N], y[4 * (N - 1):4 * N])
             np.testing.assert_array_equal(warm.warm_y[8 * N:9 * N - 1], y[8 * N + 1:])
-        warm.update(*args)
+            # the warm start's states satisfy the new model rows exactly (A z = l = u there)
+            A = scipy.sparse.csc_matrix((warm.Ax, warm.A.indices, warm.A.indptr), shape=warm.A.shape)
+            resid = A @ warm.warm_x - warm.l
+            assert np.abs(resid[:4 * N]).max() < 1e-9
+            dw = warm.warm_x[4 * N:].reshape(N, 4)
+            np.testing.assert_array_equal(dw[:-1], warm.last_x[4 * N:].reshape(N, 4)[1:])
         ok, d, status, _, _ = warm.solve()
         exact = QPProblem(N, cfg.replace(qp_eps=1e-6, qp_max_iter=100000), polishing=True)
         exact.update(*args)

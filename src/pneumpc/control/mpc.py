@@ -517,16 +517,17 @@ class QPProblem:
     def load(self, Ax: np.ndarray, q: np.ndarray, l: np.ndarray, u: np.ndarray,
              warm_x: np.ndarray | None, warm_y: np.ndarray | None = None) -> None:
         """Load recorded data (``Ax``, ``q``, ``l``, ``u``, warm start) as they were at a sample,
-        to time the same solve again (the benchmark's replay). The warm start is given before the
-        data, and the matrix before the vectors, as :meth:`MPCController._law` and
-        :meth:`update` do (the replay then repeats the loop's solves iteration for iteration)."""
+        to time the same solve again (the benchmark's replay). The matrix is loaded before the
+        vectors and the data before the warm start, as :meth:`update` and
+        :meth:`MPCController._law` do (the replay then repeats the loop's solves iteration for
+        iteration)."""
+        self.solver.update(Ax=Ax)
+        self.solver.update(q=q, l=l, u=u)
         if warm_x is not None:
             if warm_y is not None:
                 self.solver.warm_start(x=warm_x, y=warm_y)
             else:
                 self.solver.warm_start(x=warm_x)
-        self.solver.update(Ax=Ax)
-        self.solver.update(q=q, l=l, u=u)
 
     def _values(self, As: np.ndarray, Bs: np.ndarray) -> np.ndarray:
         N = self.N
@@ -580,19 +581,33 @@ class QPProblem:
             self.last_y = np.array(res.y)
         return ok, d, str(res.info.status), int(res.info.iter), ms
 
-    def warm_start_shifted(self, shift_s: np.ndarray) -> None:
-        """Warm start from the last solution moved one sample on: states re-expressed about the
-        new linearisation point (``shift_s`` = old x0 - new x0, scaled), duties shifted, and the
-        multipliers of every constraint row block (model rows, duty bounds, duty sums) shifted
-        one step likewise, the last step's repeated (D-B12)."""
+    def warm_start_shifted(self, shift_s: np.ndarray, model: LinearModel | None = None,
+                           s0: np.ndarray | None = None) -> None:
+        """Warm start from the last solution moved one sample on: duties shifted (the last
+        step's repeated); states re-expressed about the new linearisation point (``shift_s`` =
+        old x0 - new x0, scaled) or, given the new ``model`` and start ``s0`` (scaled), simulated
+        with them from the shifted duties, so that the start satisfies the new model rows; and
+        the multipliers of every constraint row block (model rows, duty bounds, duty sums)
+        shifted one step likewise, the last step's repeated (D-B12)."""
         if self.last_x is None:
             return
         N = self.N
         z = self.last_x
         s = z[:self.nx].reshape(N, 4)
         d = z[self.nx:].reshape(N, 4)
-        s_new = np.vstack([s[1:], s[-1:]]) + shift_s[None, :]
         d_new = np.vstack([d[1:], d[-1:]])
+        if model is not None and s0 is not None:
+            S = STATE_SCALE
+            As = model.Ad * (1.0 / S)[:, None] * S[None, :]
+            Bs = model.Bd / S[:, None]
+            gs = model.g / S
+            s_new = np.empty((N, 4))
+            sj = np.asarray(s0, float)
+            for j in range(N):
+                sj = As @ sj + Bs @ d_new[j] + gs
+                s_new[j] = sj
+        else:
+            s_new = np.vstack([s[1:], s[-1:]]) + shift_s[None, :]
         self.warm_x = np.concatenate([s_new.ravel(), d_new.ravel()])
         if self.last_y is None:
             self.warm_y = None
@@ -734,9 +749,11 @@ class MPCController(BaselineController):
         rr = win[L_ + 1:L_ + N + 1]
         rd = np.clip(np.diff(win[L_:L_ + N + 1]) / self.Ts, -RATE_LIMIT, RATE_LIMIT)
         energy = mode_energy(meas, self.circuit, ubar, self.params) if c.w_e > 0.0 else np.zeros(4)
-        if self._x0_prev is not None:
-            self.qp.warm_start_shifted((self._x0_prev - x0) / STATE_SCALE)
+        # the data first, then the warm start: OSQP scales a warm start with the scaling in force
+        # when it is given, and a matrix update re-scales (D-B12)
         self.qp.update(model, s0, rr, rd, self._d_prev, energy)
+        if self._x0_prev is not None:
+            self.qp.warm_start_shifted((self._x0_prev - x0) / STATE_SCALE, model, s0)
         ok, duties, status, iters, qp_ms = self.qp.solve()
         self._x0_prev = x0
         d0 = duties[0]
