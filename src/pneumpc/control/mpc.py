@@ -4,7 +4,7 @@ The source's future work asks for DVMPC to be compared with "SMC and
 conventional MPC". This is the conventional MPC: a linear model, bounded
 continuous inputs, a quadratic cost, one QP per sample (OSQP, sparse,
 warm started), and a PWM modulator that turns the continuous input into
-the five modes (docs/baselines.md section 6, decisions D-B8 ... D-B11).
+the five modes (docs/baselines.md section 6, decisions D-B8 ... D-B12).
 
 Model (SPEC 2.2, 2.4, 2.6, 2.7), state ``x = (y, v, Pa, Pb)`` [m, m/s, Pa, Pa]
 and input ``u = (mdot_a, mdot_b)`` [kg/s], the net mass flow into each chamber:
@@ -498,9 +498,10 @@ class QPProblem:
         # the setup *time* (OSQP's default), so the iterates, hence the modes, do not depend on
         # the machine's load (D-B11). adaptive_rho_tolerance 1.5 (OSQP: 5): rho follows the
         # residual ratio more closely; check_dualgap off: OSQP 1.x's extra duality-gap test on
-        # top of the primal and dual residual tests of the OSQP paper. With the shifted dual
-        # warm start they cut the ADMM iterations at N = 20 from p99 180 / max 290 (DPC) and
-        # 120 / 760 (VC) to 90 / 110 and 65 / 320 at the same solution accuracy (D-B12)
+        # top of the primal and dual residual tests of the OSQP paper. With the primal-dual
+        # warm start (warm_start_shifted) they cut the ADMM iterations at N = 20 from median
+        # 40 / p99 180 / max 290 (DPC) and 30 / 120 / 760 (VC) to 30 / 90 / 110 and 20 / 60 / 320
+        # at the same solution accuracy (D-B12)
         opts = dict(verbose=False, warm_starting=True, polishing=False, eps_abs=config.qp_eps,
                     eps_rel=config.qp_eps, max_iter=config.qp_max_iter, check_termination=10,
                     adaptive_rho_interval=25, adaptive_rho_tolerance=1.5, check_dualgap=False)
