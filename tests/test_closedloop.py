@@ -17,7 +17,7 @@ from pneumpc.experiments.trajectory import standard_setpoint
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
 from pneumpc.plant import DPCPlant as _DPCPlant, VCPlant as _VCPlant
 
-# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-F6)
+# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-WF6)
 def preset(name, **changes):
     return _preset(name, variant="literal", **changes)
 
@@ -31,7 +31,7 @@ class DVMPC3V(_DVMPC3V):
     def __init__(self, config, params=None, **kw):
         super().__init__(config, params, **{"variant": "literal", **kw})
 
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-F6)
+# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
 class DPCPlant(_DPCPlant):
     def __init__(self, params=None, options=None, **kw):
         super().__init__(params, options, **{"variant": "literal", **kw})

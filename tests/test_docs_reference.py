@@ -266,3 +266,12 @@ def test_section_11_1_restates_the_packaged_table():
 
 if __name__ == "__main__":
     sys.stdout.write(render_short_test_tables() + "\n")
+
+
+def test_decision_ids_are_unique():
+    """Every ``## D-...`` entry of docs/decisions.md has its own ID: code and docs cite them."""
+    ids = re.findall(r"^## (D-[A-Z]+\d+)\b", (ROOT / "docs" / "decisions.md").read_text(encoding="utf-8"),
+                     flags=re.M)
+    assert len(ids) > 50  # the parser found the entries
+    repeated = sorted({i for i in ids if ids.count(i) > 1})
+    assert not repeated, f"decision IDs used twice in docs/decisions.md: {repeated}; give the later one a new number"

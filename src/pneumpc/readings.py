@@ -22,7 +22,7 @@ the literal reading), and it is an ordinary key of studies.
 
 This module is data only (DESIGN 2: no import circle), in the base layer so
 that the Python API's building blocks default to the default reading as the
-command line does (SPEC 17.3, D-F6): :func:`pneumpc.control.preset`, the
+command line does (SPEC 17.3, D-WF6): :func:`pneumpc.control.preset`, the
 plants (:func:`pneumpc.plant.make_plant`, ``DPCPlant``, ``VCPlant``) and the
 DVMPC controllers take ``variant=`` (default :data:`DEFAULT_VARIANT`), and
 :func:`reading_changes` gives one section's keys of a reading. The functions

@@ -13,7 +13,7 @@ from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
 from pneumpc.plant.base import Measurement
 
-# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-F6)
+# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-WF6)
 def preset(name, **changes):
     return _preset(name, variant="literal", **changes)
 

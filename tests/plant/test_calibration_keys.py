@@ -11,7 +11,7 @@ from pneumpc.models.pump import time_scaled_arx
 from pneumpc.params import DEFAULT_PARAMS
 from pneumpc.plant import DPCPlant as _DPCPlant, PlantOptions, VCPlant as _VCPlant
 
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-F6)
+# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
 class DPCPlant(_DPCPlant):
     def __init__(self, params=None, options=None, **kw):
         super().__init__(params, options, **{"variant": "literal", **kw})

@@ -1,4 +1,4 @@
-"""The Python API's defaults are the command line's (SPEC 17.3; D-F6): the README's Python
+"""The Python API's defaults are the command line's (SPEC 17.3; D-WF6): the README's Python
 snippet, run as written, gives the metrics of ``pneumpc run PTest5`` with the same settings;
 the literal reading is opt-in in both."""
 

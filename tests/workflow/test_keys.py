@@ -1,4 +1,4 @@
-"""``pneumpc keys``, ``docs/keys.md`` and the commented ``--print-config`` (SPEC 17.3; D-F5)."""
+"""``pneumpc keys``, ``docs/keys.md`` and the commented ``--print-config`` (SPEC 17.3; D-WF5)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Repeated ``--params`` (merged left to right, each file listed) and one key prefix for
-``openloop`` (SPEC 17.3; D-F2, D-F3)."""
+``openloop`` (SPEC 17.3; D-WF2, D-WF3)."""
 
 from __future__ import annotations
 

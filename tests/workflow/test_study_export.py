@@ -1,5 +1,5 @@
 """``pneumpc study export``: a study's or tune's row, run again with ``pneumpc run --config``,
-reproduces that row's metrics exactly (SPEC 17.3; D-F4)."""
+reproduces that row's metrics exactly (SPEC 17.3; D-WF4)."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ from pneumpc.errors import PneumpcInputError
 
 def _param_key(key: str) -> str:
     """The ``SystemParams`` key of a ``--set`` key: ``params.geometry.M`` (the form ``run``
-    takes, SPEC 17.3) or the old ``geometry.M`` (still accepted, with a deprecation note, D-F3)."""
+    takes, SPEC 17.3) or the old ``geometry.M`` (still accepted, with a deprecation note, D-WF3)."""
     if key.startswith("params."):
         return key[len("params."):]
     click.echo(f"note: --set {key}=... is deprecated; write --set params.{key}=... "

@@ -153,7 +153,7 @@ class BaselineController:
 
     def __init__(self, config: Any, params: SystemParams | None = None, circuit: str = "DPC", *,
                  variant: str = DEFAULT_VARIANT) -> None:
-        if params is None:  # the default reading's rig, as the command line (SPEC 17.3, D-F6)
+        if params is None:  # the default reading's rig, as the command line (SPEC 17.3, D-WF6)
             params = reading_params(variant)
         if not isinstance(config, self._config_cls):
             raise PneumpcConfigError(

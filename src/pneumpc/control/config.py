@@ -271,7 +271,7 @@ def preset(name: str, *, variant: str = DEFAULT_VARIANT, **changes: Any) -> DVMP
     case-insensitive) under reading ``variant``, optionally changed, e.g.
     ``preset("PTest5", Nm=5, Ndelta=3)``.
 
-    ``variant`` (SPEC 17.3, D-F6): ``"rig"`` (default, as ``pneumpc run``) adds the
+    ``variant`` (SPEC 17.3, D-WF6): ``"rig"`` (default, as ``pneumpc run``) adds the
     prediction keys of the calibrated reading (``controller.*`` of
     :data:`pneumpc.readings.CALIBRATED_CHANGES`: pump model, delay, friction rule);
     ``"literal"`` is the printed table alone (pneumpc 0.1.0). The published weights and

@@ -99,7 +99,7 @@ class DVMPCController:
 
     def __init__(self, config: DVMPCConfig, params: SystemParams | None = None, *,
                  variant: str = DEFAULT_VARIANT) -> None:
-        if params is None:  # the default reading, as the command line (SPEC 17.3, D-F6)
+        if params is None:  # the default reading, as the command line (SPEC 17.3, D-WF6)
             params = reading_params(variant)
         if not isinstance(config, DVMPCConfig):
             raise PneumpcConfigError(f"config must be a DVMPCConfig, got {type(config).__name__}")

@@ -2,7 +2,7 @@
 
 The data lives in the base layer, :mod:`pneumpc.readings` (so that the plants,
 the controllers and :func:`pneumpc.control.preset` default to the default
-reading, SPEC 17.3, D-F6); this module keeps the names where 0.2 and 0.3 put them.
+reading, SPEC 17.3, D-WF6); this module keeps the names where 0.2 and 0.3 put them.
 """
 
 from __future__ import annotations

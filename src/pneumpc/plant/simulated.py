@@ -72,7 +72,7 @@ class SimulatedPlant(Plant):
                  options: PlantOptions | None = None, *, seed: int | None = 0,
                  variant: str = DEFAULT_VARIANT) -> None:
         # what is left out comes from reading `variant`: the default reading ('rig', the
-        # calibrated twin) as `pneumpc run` uses, 'literal' opt-in (SPEC 17.3, D-F6)
+        # calibrated twin) as `pneumpc run` uses, 'literal' opt-in (SPEC 17.3, D-WF6)
         if params is None:
             params = reading_params(variant)
         if options is None:

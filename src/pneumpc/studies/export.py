@@ -8,7 +8,7 @@ number, or the best complete -- and, in a tune, feasible -- row of one metric),
 rebuilds the configuration from that ``metrics.json`` and checks that its
 fingerprint is the row's before writing it: the file ``pneumpc run --config
 FILE --out DIR`` runs is exactly the configuration that was simulated, so it
-reproduces the row's metrics (with the same pneumpc source; D-F4).
+reproduces the row's metrics (with the same pneumpc source; D-WF4).
 """
 
 from __future__ import annotations
