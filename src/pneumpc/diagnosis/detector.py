@@ -363,6 +363,10 @@ class FaultDetector:
         and with both open (charge + exhaust - hold: the mass flows add, SPEC 2.2)."""
         mr, hold, chg, exh = self.gen.valve_rates[c]
         sc = self._scale[i]
+        # a sample at which the two hypotheses predict rates closer than the fault-free residual
+        # spread (|difference| / scale <= nu) cannot tell them apart: no evidence either way
+        if not abs(chg + exh - 2.0 * hold) > self._nu * sc:
+            return
         e = self._hyp[i][s].setdefault(ctx, [0.0, 0.0])
         e[0] += ((mr - hold) / sc) ** 2
         e[1] += ((mr - (chg + exh - hold)) / sc) ** 2
@@ -415,7 +419,9 @@ class FaultDetector:
         other_valve, frozen = False, False
         if c in _CHAMBER:
             e = self._hyp[i][s].get(context)
-            other_valve = bool(e is not None and e[1] < e[0])
+            # "both open" must fit better by as much as an alarm needs evidence (h, in the same
+            # normalised units): a sample or two around a switch is no reason to leave the table
+            other_valve = bool(e is not None and e[0] - e[1] > self._h[i])
             # a frozen position reading: unchanged since this statistic left 0, while the other
             # chamber's residual of the opposite sign accumulates too (a carriage moving behind
             # the reading compresses one chamber and expands the other, SPEC 2.2)
