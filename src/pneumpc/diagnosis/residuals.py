@@ -152,7 +152,8 @@ class ResidualGenerator:
         # a reading read twice (dt = 0) or after a lost sample (dt = 2 Ts) spans another time
         # than Ts, so it is not compared with the previous one (D-DG8)
         t = _f(getattr(meas, "t", nan))
-        gap = t == t and self._t_prev == self._t_prev and abs(t - self._t_prev - self.Ts) > 0.5 * self.Ts
+        tp = self._t_prev
+        gap = t == t and tp == tp and abs(t - tp - self.Ts) > 0.5 * self.Ts
         self._t_prev = t
         if gap:
             self._drop_previous()
