@@ -138,7 +138,7 @@ def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: b
         model's with *both* of the chamber's valves open than to its hold rate,
         i.e. the valve commanded closed is open, not the one commanded open
         closed (:class:`FaultDetector` decides it over the samples that built
-        the statistic).
+        the statistic and could tell the two apart, by a margin of ``h``; D-DG6).
     position_frozen : bool
         The position reading did not change while the statistic was built,
         and the other chamber's residual grew with the opposite sign (the
