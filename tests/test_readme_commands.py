@@ -77,8 +77,13 @@ def test_every_pneumpc_command_parses_with_the_cli(cmds):
             assert sub is not None, f"no such command: {text}"
             cmd, args = sub, args[1:]
         # option names and arities only (files named by the command need not exist here)
-        opts, rest, _ = cmd.make_parser(click.Context(cmd)).parse_args(args=args)
+        ctx = click.Context(cmd)
+        opts, rest, _ = cmd.make_parser(ctx).parse_args(args=args)
         assert opts or rest or not args, text
+        for p in cmd.params:      # a value outside a Choice fails as the CLI would (exit 2)
+            if isinstance(p.type, click.Choice) and opts.get(p.name) is not None:
+                for v in (opts[p.name] if isinstance(opts[p.name], list) else [opts[p.name]]):
+                    p.type.convert(v, p, ctx)
 
 
 def test_runs_name_their_folder_and_no_two_commands_share_one(cmds):

@@ -16,6 +16,8 @@ from typing import Any, Iterator
 
 import click
 
+from pneumpc.experiments.variants import VARIANTS  # the choices of --variant
+
 __all__ = ["run", "reproduce", "experiments"]
 
 
@@ -36,11 +38,11 @@ def _sigterm_as_interrupt() -> Iterator[None]:
     finally:
         signal.signal(signal.SIGTERM, old)
 
-
 _VARIANT = click.option(
-    "--variant", type=click.Choice(["rig", "literal"]), default=None,
-    help="Reading of the source (SPEC 10.2): 'rig' (default) behaves as the rig did; 'literal' is "
-         "the printed models as they stand (docs/fidelity.md). Applied before --config and --set.")
+    "--variant", type=click.Choice(list(VARIANTS)), default=None,
+    help="Reading of the source (SPEC 10.2): 'rig' (default) behaves as the rig did; 'rig-0.2' is the "
+         "0.2 reading; 'literal' is the printed models as they stand (docs/fidelity.md). Applied "
+         "before --config and --set.")
 
 
 def _resolve(name: str, config_file: Path | None, sets: tuple[str, ...],
