@@ -95,6 +95,8 @@ _NUM = r"-?(?:\d+\.?\d*|\.\d+)(?:e[-+]?\d+)?"
 
 def _unit_match(text: str) -> re.Match | None:
     for m in re.finditer(r"\[([^\[\]]+)\]", text):
+        if m.start() > 0 and text[m.start() - 1] == "`":  # ``[lo, hi]``: code, not a unit
+            continue
         if not _NOT_UNIT.match(m.group(1).strip()):
             return m
     return None

@@ -31,12 +31,13 @@ class RigOptions:
         that the carriage is at the setpoint's start (default true).
     start_tolerance_m : float
         Largest distance between the measured position and the setpoint at
-        t = 0 that the start check accepts [m] (default 0.002).
+        t = 0 that the start check accepts [m], > 0 and <= 0.1 (default 0.002).
     move_speed_m_s : float
-        Speed of the setpoint ramp of ``--move-to-start`` [m/s] (default 0.02).
+        Speed of the setpoint ramp of ``--move-to-start`` [m/s], > 0.0001 and
+        <= 0.5 (default 0.02).
     move_timeout_s : float
-        ``--move-to-start`` gives up after this long, outputs off [s]
-        (default 15).
+        ``--move-to-start`` gives up after this long, outputs off [s], > 0.1
+        and <= 600 (default 15).
     """
 
     soft_limits_m: tuple[float, ...] = ()
