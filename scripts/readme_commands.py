@@ -16,13 +16,13 @@ command there needs them, then stopped (SIGINT to their process group, SIGKILL a
 Not run, each with its reason (:data:`EXCLUDED`): ``make test`` (CI's own step, run before this
 script by ``.ci/run``), the long studies and calibrations (tens of minutes each; their parts that
 fit in CI are run), and the study on a placeholder Dask cluster address. ``--skip-slow`` also
-skips :data:`SLOW` (the two full reproductions, ~5 min each) for a quick local check and then
-needs ``--venv`` (an existing environment, e.g. ``.venv``).
+skips :data:`SLOW` (the second full reproduction and the duty-cycle study) when CI time is short;
+``--venv .venv`` reuses an existing environment instead of installing one in the copy.
 
 Usage::
 
     python scripts/readme_commands.py                      # what CI runs (.ci/run, after make test)
-    python scripts/readme_commands.py --skip-slow --venv .venv
+    python scripts/readme_commands.py --skip-slow --venv .venv    # quicker, reusing .venv
     python scripts/readme_commands.py --list               # the commands and what would happen
 
 Exit status 0 when every command that ran exited 0 (and every server answered), 1 otherwise.
@@ -58,8 +58,9 @@ EXCLUDED: list[tuple[str, str]] = [
                         "of the same block are run"),
     (r"--scheduler tcp://host:8786", "placeholder study file (my.toml) and Dask cluster address"),
 ]
-#: commands skipped with --skip-slow (several minutes each)
-SLOW: list[str] = [r"^make reproduce$", r"^pneumpc reproduce --out repro$"]
+#: commands skipped with --skip-slow: the second full reproduction (the runs of `make reproduce`
+#: again, 12 min at load ~11) and the duty-cycle study (15 min at load ~11); 2026-12-17 figures
+SLOW: list[str] = [r"^pneumpc reproduce --out repro$", r"^make study-duty-cycle$"]
 #: (regex, how to check it is up, keep it for the rest of its block)
 SERVERS: list[tuple[str, tuple[str, object], bool]] = [
     (r"^pneumpc rig serve\b", ("tcp", 5020), True),
@@ -281,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="scratch folder (default: a new temporary one, removed after a success)")
     ap.add_argument("--venv", type=Path, default=None,
                     help="use this existing environment (linked as .venv) instead of the one `make` creates")
-    ap.add_argument("--skip-slow", action="store_true", help="skip the full reproductions (SLOW)")
+    ap.add_argument("--skip-slow", action="store_true", help="skip SLOW (second full reproduction, duty-cycle study)")
     ap.add_argument("--only", default=None, help="run only commands matching this regex (others: skipped)")
     ap.add_argument("--list", action="store_true", help="print the commands and their handling, run nothing")
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
