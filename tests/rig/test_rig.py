@@ -197,8 +197,16 @@ def test_stuck_position_fault_is_detected_by_the_loop(tmp_path):
     r = run_on_rig(cfg, io, tmp_path / "stuck", duration_s=2.6, realtime=False, figures=False,
                    faults=(f,))
     fb = r.result.data["fallback"]
-    assert any(s.startswith("stuck sensor: y") for s in fb)
-    assert r.metrics["rig"]["stuck_detected"] == ["y"]
+    # either the loop's stuck-sensor check or, first since D-DG7, the fault detector (SPEC 20)
+    # names the frozen position; the fault detector then holds the safe state
+    by_check = any(s.startswith("stuck sensor: y") for s in fb)
+    first = next((a for a in r.metrics["alarms"] if a["t_s"] >= 1.6), None)
+    by_detector = (first is not None and (first["kind"], first["target"]) == ("stuck", "y")
+                   and first["action"] == "safe" and first["t_s"] <= 1.6 + 0.3
+                   and any(s == "safe state: stuck:y detected" for s in fb))
+    assert by_check or by_detector, (r.metrics["alarms"], set(fb))
+    if by_check:
+        assert r.metrics["rig"]["stuck_detected"] == ["y"]
 
 
 def test_comms_loss_in_process_reaches_the_safe_state_and_the_run_survives(tmp_path):

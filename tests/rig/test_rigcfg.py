@@ -393,7 +393,16 @@ def test_cli_start_check_refusals_exit_2_with_the_reading(tmp_path):
     implausible: `rig run` refuses with exit 2 and prints the reading."""
     import tomllib as tl
 
-    srv = RigServer("DPC", DPC.params, DPC.plant, port=0).start()
+    srv = RigServer("DPC", DPC.params, DPC.plant, port=0)
+    writes: list[dict[int, bool]] = []
+    server_write = srv._write
+
+    def recording_write(cid: int, new: dict[int, bool]) -> bool:
+        writes.append(dict(new))
+        return server_write(cid, new)
+
+    srv._write = recording_write  # every coil write the refused runs make, as the server saw it
+    srv.start()
     try:
         d = tl.loads(map_to_toml(DEFAULT_MAP))
         d["sensors"]["y"]["offset"] = 0.02
@@ -411,7 +420,10 @@ def test_cli_start_check_refusals_exit_2_with_the_reading(tmp_path):
                  str(bad), "--out", str(tmp_path / "b"), "--duration", "0.5")
         assert r.returncode == 2, r.stderr
         assert "start check: bad measurement: pa=" in r.stderr and "outside the plausible" in r.stderr
-        assert srv.writer is None and srv.twin.k_first is None       # nothing was ever written
+        # a refused run drives nothing: at most its fail-safe "every output off" reached the rig
+        # (the virtual rig goes back to rest 1 s after a session, so k_first alone cannot tell)
+        assert writes and all(not any(w.values()) for w in writes), writes
+        assert srv.twin.coils == OUTPUTS_OFF
     finally:
         srv.stop()
 
