@@ -9,37 +9,12 @@ import numpy as np
 import pytest
 
 from pneumpc.closedloop import COLUMNS, simulate_closed_loop
-from pneumpc.control import DVMPC3P as _DVMPC3P, DVMPC3V as _DVMPC3V, TankSupervisor, layout as L
-from pneumpc.control import preset as _preset
+from pneumpc.control import TankSupervisor, layout as L
 from pneumpc.control.predict_nb import delay_steps_nb
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.trajectory import standard_setpoint
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
-from pneumpc.plant import DPCPlant as _DPCPlant, VCPlant as _VCPlant
-
-# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-WF6)
-def preset(name, **changes):
-    return _preset(name, variant="literal", **changes)
-
-
-class DVMPC3P(_DVMPC3P):
-    def __init__(self, config, params=None, **kw):
-        super().__init__(config, params, **{"variant": "literal", **kw})
-
-
-class DVMPC3V(_DVMPC3V):
-    def __init__(self, config, params=None, **kw):
-        super().__init__(config, params, **{"variant": "literal", **kw})
-
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
-class DPCPlant(_DPCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
-
-
-class VCPlant(_VCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
+from _literal import DPCPlant, DVMPC3P, DVMPC3V, VCPlant, preset  # the literal reading (D-WF6)
 
 
 SSE_WINDOWS = ((1.1, 1.4), (2.6, 2.9), (4.1, 4.4), (5.6, 5.9), (7.1, 7.4))

@@ -7,25 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from pneumpc.control import DVMPC3P as _DVMPC3P, DVMPC3V as _DVMPC3V, DVMPCConfig, TankSupervisor, layout as L
-from pneumpc.control import preset as _preset
+from pneumpc.control import DVMPCConfig, TankSupervisor, layout as L
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
 from pneumpc.plant.base import Measurement
-
-# these tests check the printed reading: literal, opt-in since SPEC 17.3 (D-WF6)
-def preset(name, **changes):
-    return _preset(name, variant="literal", **changes)
-
-
-class DVMPC3P(_DVMPC3P):
-    def __init__(self, config, params=None, **kw):
-        super().__init__(config, params, **{"variant": "literal", **kw})
-
-
-class DVMPC3V(_DVMPC3V):
-    def __init__(self, config, params=None, **kw):
-        super().__init__(config, params, **{"variant": "literal", **kw})
+from _literal import DVMPC3P, DVMPC3V, preset  # the literal reading (D-WF6)
 
 
 NO_DELAY = with_overrides(DEFAULT_PARAMS, {"timing.d_sw": 0, "timing.d_hw": 0})

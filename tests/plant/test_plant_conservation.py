@@ -21,17 +21,8 @@ import numpy as np
 import pytest
 
 from pneumpc.params import DEFAULT_PARAMS
-from pneumpc.plant import DPCPlant as _DPCPlant, PlantOptions, VCPlant as _VCPlant
-
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
-class DPCPlant(_DPCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
-
-
-class VCPlant(_VCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
+from pneumpc.plant import PlantOptions
+from _literal import DPCPlant, VCPlant  # the literal reading (D-WF6)
 
 
 G = DEFAULT_PARAMS.geometry

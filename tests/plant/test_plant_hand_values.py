@@ -12,17 +12,7 @@ import numpy as np
 import pytest
 
 from pneumpc.models import pump_power
-from pneumpc.plant import DPCPlant as _DPCPlant, VCPlant as _VCPlant
-
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
-class DPCPlant(_DPCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
-
-
-class VCPlant(_VCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
+from _literal import DPCPlant, VCPlant  # the literal reading (D-WF6)
 
 
 # SPEC 2.1 / 2.4 / 2.6 defaults, written out

@@ -9,18 +9,9 @@ import pytest
 
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationError
 from pneumpc.params import DEFAULT_PARAMS, with_overrides
-from pneumpc.plant import DPCPlant as _DPCPlant, Measurement, Plant, PlantOptions, VCPlant as _VCPlant
+from pneumpc.plant import Measurement, Plant, PlantOptions
+from _literal import DPCPlant, VCPlant  # the literal reading (D-WF6)
 from pneumpc.plant import _kernel as kn
-
-# these tests check the printed models: the literal reading, opt-in since SPEC 17.3 (D-WF6)
-class DPCPlant(_DPCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
-
-
-class VCPlant(_VCPlant):
-    def __init__(self, params=None, options=None, **kw):
-        super().__init__(params, options, **{"variant": "literal", **kw})
 
 
 G = DEFAULT_PARAMS.geometry
