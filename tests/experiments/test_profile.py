@@ -258,3 +258,22 @@ def test_examples_are_packaged_unchanged():
         p = load_profile(EXAMPLES_DIR / name)
         check_trajectory(p, 0.0, 0.12)
         assert p.moves() and math.isfinite(p.duration_s)
+
+
+def test_a_trajectory_outside_the_rigs_soft_limits_is_refused_naming_the_row(tmp_path):
+    """SPEC 17.1 / 17.2: with ``rig.soft_limits_m`` set, a trajectory file is checked against it
+    (inside the stroke is not enough), in either order of the keys."""
+    from pneumpc.experiments.config import apply_overrides
+    from pneumpc.experiments.registry import get_experiment
+
+    f = tmp_path / "p.csv"
+    f.write_text("t_s,y_m\n0,0.01\n1,0.01\n2,0.09\n3,0.09\n")   # 90 mm: inside the stroke
+    base = get_experiment("PTest5")
+    ok = apply_overrides(base, {"trajectory.file": str(f)})     # no soft limits: accepted
+    assert ok.trajectory.file == str(f.resolve())
+    for order in ({"rig.soft_limits_m": [0.0, 0.05], "trajectory.file": str(f)},
+                  {"trajectory.file": str(f), "rig.soft_limits_m": [0.0, 0.05]}):
+        with pytest.raises(PneumpcConfigError, match=r"row 3.*rig\.soft_limits_m"):
+            apply_overrides(base, order)
+    with pytest.raises(PneumpcConfigError, match=r"rig\.soft_limits_m"):
+        apply_overrides(ok, {"rig.soft_limits_m": [0.0, 0.05]})      # limits set afterwards
