@@ -14,20 +14,14 @@ import pytest
 import pneumpc
 
 import pneumpc.runs.runner as runner
-from pneumpc.cli import main
+from _cli import run_cli
 from pneumpc.experiments.metrics import LONG_KEYS, METRICS_KEYS, VC_KEYS
 from pneumpc.runs.records import assemble_parts, read_status
 
 FLAGS = {"", "*", "**", "+", "#"}
 
 
-def _run(argv):
-    """main(argv) -> exit code (0 when it returns normally)."""
-    try:
-        main(argv)
-    except SystemExit as e:
-        return e.code
-    return 0
+_run = run_cli  # pneumpc ARGV in-process -> exit code
 
 
 def _check_common(m, circuit, n_dwells=5):

@@ -7,16 +7,11 @@ import json
 
 import pytest
 
-from pneumpc.cli import main
+from _cli import run_cli
 from pneumpc.studies.reproduce import reproduce, reproduce_configs
 
 
-def _run(argv):
-    try:
-        main(argv)
-    except SystemExit as e:
-        return e.code
-    return 0
+_run = run_cli  # pneumpc ARGV in-process -> exit code
 
 
 def test_run_ptest5_literal_still_stalls(tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pneumpc.cli import main
+from _cli import run_cli
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.experiments.config import (
     allowed_keys, apply_overrides, config_to_dict, config_to_toml, load_config_file)
@@ -31,12 +31,7 @@ segments = [
 """
 
 
-def _run(argv):
-    try:
-        main(argv)
-    except SystemExit as e:
-        return e.code
-    return 0
+_run = run_cli  # pneumpc ARGV in-process -> exit code
 
 
 def _comparable(cfg):

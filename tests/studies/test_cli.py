@@ -4,17 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from pneumpc.cli import main
+from _cli import run_cli
 
 GOOD = 'experiment = "PTest5"\n[set]\nn_patterns = 0\n[grid]\n"controller.w_p" = [0.0]\n'
 
 
-def _run(argv):
-    try:
-        main(argv)
-    except SystemExit as e:
-        return e.code
-    return 0
+_run = run_cli  # pneumpc ARGV in-process -> exit code
 
 
 @pytest.mark.parametrize("text, extra, words", [
