@@ -398,3 +398,32 @@ def test_the_noise_seed_is_the_plants_not_a_patched_reset():
     with pytest.raises(PneumpcInputError, match="seed = 'x'"):
         make_plant("DPC", seed="x")
     assert dataclasses.is_dataclass(a[0])
+
+
+@pytest.mark.parametrize("circuit", ["DPC", "VC"])
+def test_snapshot_and_restore_repeat_the_same_steps_exactly(circuit):
+    """snapshot() / restore(): what-if steps from a point, then back (issue 19's per-command
+    latency); with sensor noise on and the plant-only lags, the readings repeat bit for bit."""
+    from pneumpc.plant import make_plant
+
+    opts = PlantOptions(noise_y=1e-5, noise_p=100.0, noise_n=5.0, valve_extra_delay=1)
+    plant = make_plant(circuit, DEFAULT_PARAMS, opts)
+    plant.reset(y=0.1)
+    rng = np.random.default_rng(3)
+    for m in rng.integers(1, 6, 30):
+        plant.step(int(m), True)
+    snap = plant.snapshot()
+    cmds = [(int(m), bool(rng.integers(0, 2))) for m in rng.integers(1, 6, 40)]
+
+    def run():
+        return [(plant.step(m, p), plant.true_state(), plant.energy()) for m, p in cmds]
+
+    first = run()
+    other = [plant.step(5 - (i % 3)) for i in range(25)]     # somewhere else entirely
+    assert other[-1] != first[-1][0]
+    plant.restore(snap)
+    assert plant.k == 30 and plant.time == pytest.approx(0.30)
+    again = run()
+    assert again == first
+    plant.restore(snap)                                       # any number of times
+    assert run() == first

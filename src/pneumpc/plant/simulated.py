@@ -10,6 +10,7 @@ in sub-steps. See ``docs/plant.md`` for the model, its states and options.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from typing import Any, ClassVar
@@ -352,6 +353,43 @@ class SimulatedPlant(Plant):
         if self._dpc:
             return (self._n_set[0] if mi == 1 else 0.0, self._n_set[1] if mi == 2 else 0.0)
         return (self._n_set[0] if pon else 0.0, 0.0)
+
+    # ------------------------------------------------------------------ snapshots
+    def snapshot(self) -> tuple[Any, ...]:
+        """The plant's whole state at ``t_k``, to come back to with :meth:`restore`.
+
+        State vector, pump and input histories, coil and energy meters, the delay
+        lines, the sample index, the last reading and the noise generator's state: a
+        plant restored and stepped with the same commands repeats its readings and
+        its true state exactly. For what-if steps from a point of a replay (the
+        per-command latency of ``identify twin``, issue 19). The tuple is opaque.
+        """
+        return (self._x.copy(), self._x_prev.copy(), self._x0.copy(), self._x_fail.copy(),
+                self._n_hist.copy(), self._u_hist.copy(), self._coil.copy(), self._e_valve.copy(),
+                tuple(self._fifo), tuple(self._valve_fifo), tuple(self._pump_fifo),
+                self._applied, self._k, self._failed, self._meas,
+                copy.deepcopy(self._rng.bit_generator.state))
+
+    def restore(self, snapshot: tuple[Any, ...]) -> None:
+        """Go back to the state :meth:`snapshot` returned (of this plant, any number of times)."""
+        (x, x_prev, x0, x_fail, n_hist, u_hist, coil, e_valve, fifo, valve_fifo, pump_fifo,
+         applied, k, failed, meas, rng_state) = snapshot
+        self._x[:] = x
+        self._x_prev[:] = x_prev
+        self._x0[:] = x0
+        self._x_fail[:] = x_fail
+        self._n_hist[:] = n_hist
+        self._u_hist[:] = u_hist
+        self._coil[:] = coil
+        self._e_valve[:] = e_valve
+        self._fifo = deque(fifo)
+        self._valve_fifo = deque(valve_fifo)
+        self._pump_fifo = deque(pump_fifo)
+        self._applied = applied
+        self._k = k
+        self._failed = failed
+        self._meas = meas
+        self._rng.bit_generator.state = copy.deepcopy(rng_state)
 
     # ------------------------------------------------------------------ sensors
     def measure(self) -> Measurement:
