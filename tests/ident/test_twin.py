@@ -120,8 +120,10 @@ def test_vc_precharge_from_metrics_json(vc_log, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_long_log_within_2_percent():
+    # at the log's own latency: the latency search is tested on the short logs below, and on this
+    # 88 s log it costs 2.5x the fit itself (5 replays, 3 short fits, a neighbour's refit)
     log = _log("DPC-long-Nm5")
-    fit = fit_twin(log, "DPC", KEYS)
+    fit = fit_twin(log, "DPC", KEYS, latency="config")
     _check_recovered(fit, 0.02)
 
 
@@ -135,6 +137,9 @@ def test_cli_writes_loadable_files(dpc_log, tmp_path):
     for k, truth in HIDDEN.items():
         assert j["fitted"][k] == pytest.approx(truth, rel=0.05)
         assert j["uncertainty"][k] > 0
+    # the simulator's own log: its latency, no command late (D-I14)
+    assert j["latency"]["value"] == 1 and j["latency"]["late_commands"] == 0
+    assert j["latency"]["switches"] > 20 and j["latency"]["late_rows"] == []
     assert (out / "fit.png").stat().st_size > 10_000
     # params.toml: the params.* keys, as `pneumpc run NAME --params FILE` reads them
     p = load_params(out / "params.toml")
@@ -229,11 +234,15 @@ def test_rig_run_log(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.serial  # a real-time loop over Modbus TCP (tests/conftest.py)
 def test_modbus_log_of_a_nominal_rig_gives_the_nominal_keys_and_its_latency(tmp_path):
     """SPEC 20 / issue 19: `rig run --io modbus` against a nominal virtual rig. The link adds one
     sample between command and effect; fitted at the simulator's latency the fit drifted (M 1.43,
-    friction 1.20, a residual worse than the start's). With the latency estimated from the log the
-    keys stay at the nominal values within 5 %, the latency found is reported and nothing warns."""
+    friction 1.20, a residual worse than the start's). The rig samples its outputs at its own
+    phase, so in some runs the latency is d or d + 1 from switch to switch (M 0.53 and 1.95 in two
+    of seven runs before the late commands were fitted, D-I14). With the latency and the late
+    commands estimated from the log the keys stay at the nominal values within 5 %, the latency
+    found is reported and nothing warns."""
     pytest.importorskip("pymodbus")
     from pneumpc.rig.campaign import _ServerProcess
     from pneumpc.rig.io import ModbusIO
@@ -252,12 +261,72 @@ def test_modbus_log_of_a_nominal_rig_gives_the_nominal_keys_and_its_latency(tmp_
     assert lat["key"] == "params.timing.d_hw" and lat["start"] == cfg.params.timing.d_hw
     assert lat["value"] >= lat["start"]            # the link never makes the effect earlier
     assert lat["delay_samples"] == cfg.params.timing.d_sw + lat["value"]
+    assert 0 <= lat["late_commands"] <= lat["switches"] and lat["switches"] > 20
     off = {k: fit.fitted[k] for k in HIDDEN if fit.fitted[k] != pytest.approx(fit.start[k], rel=0.05)}
-    if off or fit.warnings:
-        # issue 19 is open on this: a real-time log's sampling phase differs run to run, and one
-        # CI run of 2026-12-17 fitted params.friction_scale 1.58 (most runs: within 5 %)
-        pytest.xfail(f"issue 19 open: keys outside 5 % of nominal {off}, warnings {fit.warnings}, "
-                     f"latency {lat}")
+    assert not off, f"keys outside 5 % of nominal {off}, latency {lat}"
+    assert not fit.warnings, fit.warnings
+
+
+def _jittered_log(late: np.ndarray) -> pd.DataFrame:
+    """PTest5-Nm5's logged commands played on the nominal rig with ``late`` commands one sample
+    late, with the experiment's sensor noise (what a rig sampling its outputs at its own phase
+    records; the Modbus test's situation without its timing)."""
+    from pneumpc.ident.twin import fed_commands
+    from pneumpc.plant import make_plant
+
+    src = _log("PTest5-Nm5")
+    cfg = get_experiment("PTest5-Nm5")
+    plant = make_plant("DPC", cfg.params, cfg.plant)
+    plant.reset(seed=11)
+    modes, _ = fed_commands(read_log(src, "DPC"), "DPC", late)
+    rows = [plant.measure()] + [plant.step(m) for m in modes[:-1]]
+    return pd.DataFrame({"t_s": src["t_s"], "y_m": [r.y for r in rows], "pa_Pa": [r.pa for r in rows],
+                         "pb_Pa": [r.pb for r in rows], "mode": src["mode"]})
+
+
+def test_late_commands_are_found_and_the_keys_kept():
+    """Oracle for D-I14: a log whose commands act d or d + 1 samples late, by runs of switches
+    (the rig's phase drifting), made on the nominal rig. The late commands are found (>= 90 % of
+    the switches right) and the keys stay within 5 % of nominal; fitted at one latency
+    (``latency_jitter=False``) the same log leaves a residual many times larger and moves M.
+    (With the rig 30 % off the start as well, the fit is caught in a local minimum: D-I14.)"""
+    from pneumpc.ident.twin import late_commands
+
+    src = read_log(_log("PTest5-Nm5"), "DPC")
+    n = src["t_s"].size
+    switch = np.r_[False, src["mode"][1:] != src["mode"][:-1]]
+    late = switch & ((np.arange(n) // 150) % 2 == 1)           # late in every other 1.5 s
+    assert 15 < late.sum() < switch.sum() - 15
+    log = _jittered_log(late)
+    fit = fit_twin(log, "DPC", KEYS)
+    for k in HIDDEN:
+        assert fit.fitted[k] == pytest.approx(fit.start[k], rel=0.05), k
+    lat = fit.latency
+    assert lat["value"] == 1 and lat["switches"] == int(switch.sum())
+    found = np.zeros(n, dtype=bool)
+    found[lat["late_rows"]] = True
+    assert np.mean(found[switch] == late[switch]) >= 0.9, (found[switch].sum(), late.sum())
+    assert not fit.warnings, fit.warnings
+    plain = fit_twin(log, "DPC", KEYS, latency_jitter=False)
+    assert "late_commands" not in plain.latency
+    assert plain.cost > 10 * fit.cost
+    assert any(plain.fitted[k] != pytest.approx(plain.start[k], rel=0.05) for k in HIDDEN)
+    # late_commands itself, at the truth: these switches, and none in the simulator's own log
+    cfg = get_experiment("PTest5-Nm5")
+    assert np.mean(late_commands(read_log(log, "DPC"), cfg, "DPC")[switch] == late[switch]) >= 0.95
+    hidden = apply_overrides(cfg, HIDDEN)
+    assert not late_commands(src, hidden, "DPC").any()
+
+
+def test_fed_commands_drop_a_late_command_followed_by_one_on_time():
+    from pneumpc.ident.twin import fed_commands
+
+    log = {"mode": np.array([1, 2, 3, 4, 4, 5]), "t_s": np.arange(6) * 0.01}
+    late = np.array([False, True, False, True, False, True])
+    modes, pumps = fed_commands(log, "DPC", late)
+    # row 1 (M2) late and row 2 on time: M2 is never fed; row 3 (M4) late: M3 held one more row
+    assert modes == [1, 1, 3, 3, 4, 4] and pumps == [False] * 6
+    assert fed_commands(log, "DPC")[0] == [1, 2, 3, 4, 4, 5]
 
 
 def test_latency_is_found_in_a_log_one_sample_late():

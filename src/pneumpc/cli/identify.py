@@ -255,12 +255,15 @@ def _pairs(items: tuple[str, ...], opt: str) -> dict[str, str]:
 @click.option("--latency", "latency", default="estimate", show_default=True, metavar="estimate|config|N",
               help="Loop latency: estimate it from the log (params.timing.d_hw that fits best), keep "
                    "the configured one, or set d_hw = N samples.")
+@click.option("--latency-jitter/--no-latency-jitter", "latency_jitter", default=None,
+              help="Also find which commands acted one sample later than the latency (a rig that "
+                   "samples its outputs at its own phase). Default: with --latency estimate.")
 @click.option("--precharge-s", type=float, default=None,
               help="VC: the logged run's tank pre-charge duration [s] (default: init_time_s of the "
                    "metrics.json next to LOG, else until the replayed tank reads 200 kPa).")
 def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Path | None,
              sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None,
-             latency: str, precharge_s: float | None) -> None:
+             latency: str, latency_jitter: bool | None, precharge_s: float | None) -> None:
     """Calibrate the twin to a closed-loop log (SPEC 15).
 
     LOG is the timeseries.parquet of `pneumpc run` / `pneumpc rig run` or a CSV with the
@@ -285,7 +288,7 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
             raise PneumpcInputError(f"--bounds {key}={text!r} must be LO:HI, two numbers, e.g. 0.5:5")
     fit = fit_twin(log, circuit.upper(), fit_keys, config=config_file, overrides=_pairs(sets, "--set"),
                    bounds=bnd, max_nfev=max_nfev, precharge_s=precharge_s,
-                   latency=_latency(latency))
+                   latency=_latency(latency), latency_jitter=latency_jitter)
     for k in fit.keys:
         click.echo(f"{k} = {fit.fitted[k]:.6g} +- {fit.std[k]:.2g} (start {fit.start[k]:.6g})")
     click.echo("residual RMS: " + ", ".join(
@@ -297,6 +300,9 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
     if lat:
         click.echo(f"latency: command to effect {lat['delay_samples']} samples ({lat['delay_ms']:g} ms): "
                    f"{lat['key']} = {lat['value']} ({lat['method']}; configured {lat['start']})")
+        if "late_commands" in lat:
+            click.echo(f"late commands: {lat['late_commands']} of {lat['switches']} switches acted one "
+                       f"sample later ({lat['delay_samples'] + 1} samples)")
     for w in fit.warnings:
         click.echo(f"warning: {w}", err=True)
     _write(out, fit.to_dict(), fit.to_params_dict(), fit, f"{fit.circuit} twin calibration")

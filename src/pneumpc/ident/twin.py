@@ -224,13 +224,19 @@ def _bounds(keys: list[str], start: np.ndarray, defaults: Any,
 
 
 def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
-           precharge_steps: int | None = None) -> dict[str, np.ndarray]:
+           precharge_steps: int | None = None, late: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Replay the logged commands through the twin of ``cfg`` (noise off).
 
     ``precharge_steps`` (VC): pre-charge for exactly this many samples (M1,
     pump on), as the logged run did; None: until the replay's tank reads
     ``tank.precharge_Pa`` (the supervisor's rule; with sensor noise in the
     log its pre-charge may have ended a sample or two apart).
+
+    ``late`` (bool per row, optional): the command of a row marked True
+    reached the actuators one sample later than the configured latency (a
+    rig that samples its outputs at its own phase, issue 19); during that
+    sample the previous row's command is still in force, and a late command
+    followed by one on time is never applied (:func:`fed_commands`).
 
     Returns one array per channel of :func:`twin_channels` (``y_m`` is the
     true, unquantised position), aligned with the log's rows: row ``k`` is
@@ -257,8 +263,7 @@ def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
     n = log["t_s"].size
     chans = twin_channels(c)
     out = np.empty((len(chans), n))
-    modes = log["mode"].tolist()
-    pumps = (log["pump_on"].astype(bool).tolist() if c == "VC" else [False] * n)
+    modes, pumps = fed_commands(log, c, late)
     for k in range(n):
         out[0, k] = plant.true_state()["y"]
         out[1, k] = meas.pa
@@ -268,6 +273,119 @@ def replay(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
         if k + 1 < n:
             meas = plant.step(modes[k], pumps[k])
     return dict(zip(chans, out))
+
+
+def fed_commands(log: Mapping[str, np.ndarray], circuit: str,
+                 late: np.ndarray | None = None) -> tuple[list[int], list[bool]]:
+    """The (mode, pump switch) fed to the twin at each row, given which rows' commands were late.
+
+    Row ``k``'s command is fed at row ``k`` when it was on time, else at ``k + 1``; at a row
+    where two arrive (a late one and the next on time) the newer wins. So the row fed is ``k``
+    when on time, else ``k - 1`` (the newest command that has arrived).
+    """
+    modes = log["mode"].astype(np.int64)
+    pumps = log["pump_on"].astype(bool) if circuit == "VC" else np.zeros(modes.size, dtype=bool)
+    if late is not None and np.any(late):
+        src = np.arange(modes.size) - np.asarray(late, dtype=np.int64)
+        src[0] = 0
+        modes, pumps = modes[src], pumps[src]
+    return modes.tolist(), pumps.tolist()
+
+
+#: a channel's fitted RMS residual this much (relative) above the start's is warned about; the
+#: whole fit is warned about when its cost is not below the start's at all
+CHANNEL_WORSE = 0.01
+#: at most this many rounds of (late commands at the fit, fit again) in identify twin
+LATE_ROUNDS = 6
+#: samples compared after a switch to decide whether its command was late (beyond the delay)
+LATE_WINDOW = 4
+#: a switch is marked late only when that fits better than on time by this factor (noise margin)
+LATE_MARGIN = 0.8
+
+
+def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
+                  precharge_steps: int | None = None,
+                  scales: Mapping[str, float] | None = None) -> np.ndarray:
+    """Which logged commands took one sample longer to act than ``cfg``'s latency (issue 19).
+
+    A rig samples its outputs at a phase of its own; when the loop's write lands just before or
+    just after that instant, the command acts ``d`` or ``d + 1`` samples after the row that
+    logged it, and which one varies from switch to switch. A replay at one integer latency then
+    drifts from the log and the fit pays for it with wrong parameters (a Modbus log, 2026-12-17:
+    M fitted 0.53 and 1.95 x nominal in two of seven runs). This replays the log once; at each
+    row whose mode (or VC pump switch) differs from the previous row's, it steps the twin both
+    ways from a :meth:`~pneumpc.plant.SimulatedPlant.snapshot` -- the command fed at this row, or
+    one row later -- for ``delay + LATE_WINDOW`` samples and keeps the one whose readings fit the
+    log better by the factor :data:`LATE_MARGIN`, else the answer expected: the last switch's in
+    a first sweep (the phase that makes a command late drifts slowly), the first sweep's in a
+    second. The later switches inside the window are taken to be like this one in the first
+    sweep, as the first sweep found them in the second.
+
+    Returns
+    -------
+    numpy.ndarray of bool
+        Per row: its command was late. All False for a log made by the simulator itself.
+    """
+    from pneumpc.plant import make_plant
+
+    c = _circuit(circuit)
+    sc = dict(DEFAULT_SCALES)
+    sc.update(scales or {})
+    chans = twin_channels(c)
+    plant = make_plant(c, cfg.params, cfg.plant.replace(**_NOISE_OFF))
+    y0 = min(max(float(log["y_m"][0]), cfg.params.geometry.y_min), cfg.params.geometry.y_max)
+    meas = plant.reset(y=y0, pa=float(log["pa_Pa"][0]), pb=float(log["pb_Pa"][0]))
+    if c == "VC" and precharge_steps is not None:
+        for _ in range(int(precharge_steps)):
+            plant.step(1, True)
+    elif c == "VC":
+        loop = ControlLoop(HoldController(c, plant.Ts), [0.0], n_steps=1, Ts=plant.Ts, circuit=c,
+                           tank=cfg.params.tank)
+        loop.start()
+        loop.run_precharge(meas, plant.step)
+    n = log["t_s"].size
+    modes = log["mode"].astype(np.int64).tolist()
+    pumps = (log["pump_on"].astype(bool).tolist() if c == "VC" else [False] * n)
+    obs = np.stack([np.asarray(log[ch], dtype=float) / sc[ch] for ch in chans])
+    window = plant.delay + LATE_WINDOW
+    start = plant.snapshot()
+
+    def cmd(j: int, is_late: bool) -> tuple[int, bool]:
+        i = j - 1 if (is_late and j > 0) else j
+        return modes[i], pumps[i]
+
+    def err(k: int, option: bool, prior: np.ndarray | None) -> float:
+        """Squared scaled misfit of rows k+1 .. k+window, row k's command late or not; the later
+        rows late as ``prior`` says (None: as ``option``, the latency holding for a while)."""
+        e = 0.0
+        for j in range(k, min(k + window, n - 1)):
+            f = option if (j == k or prior is None) else bool(prior[j])
+            m = plant.step(*cmd(j, f))
+            r = (plant.true_state()["y"], m.pa, m.pb, m.pt)
+            e += float(sum((r[i] / sc[ch] - obs[i, j + 1]) ** 2 for i, ch in enumerate(chans)))
+        return e
+
+    def sweep(prior: np.ndarray | None) -> np.ndarray:
+        plant.restore(start)
+        late = np.zeros(n, dtype=bool)
+        last = False
+        for k in range(n - 1):
+            if k > 0 and (modes[k], pumps[k]) != (modes[k - 1], pumps[k - 1]):
+                snap = plant.snapshot()
+                e_on = err(k, False, prior)
+                plant.restore(snap)
+                e_late = err(k, True, prior)
+                plant.restore(snap)
+                # the answer expected (this row's in the prior, else the last switch's) unless
+                # the other fits better by the margin
+                d = bool(prior[k]) if prior is not None else last
+                e_d, e_o = (e_late, e_on) if d else (e_on, e_late)
+                late[k] = last = (not d) if e_o < LATE_MARGIN * e_d else d
+            plant.step(*cmd(k, bool(late[k])))
+        return late
+
+    # first as if the latency held over the window, then with those answers for the later rows
+    return sweep(sweep(None))
 
 
 @dataclass
@@ -426,6 +544,7 @@ def fit_twin(
     precharge_s: float | None = None,
     latency: str | int = "estimate",
     latency_range: Sequence[int] = (0, 1, 2, 3, 4),
+    latency_jitter: bool | None = None,
 ) -> TwinFit:
     """Fit configuration keys of the twin to a closed-loop log (SPEC 15).
 
@@ -467,6 +586,12 @@ def fit_twin(
         ``d_hw`` [samples].
     latency_range : sequence of int
         Candidate ``d_hw`` values for ``"estimate"`` [samples].
+    latency_jitter : bool, optional
+        Also find which commands acted one sample later than the latency
+        (:func:`late_commands`; a rig sampling its outputs at its own phase
+        makes that vary from switch to switch) and replay them so. Default:
+        with ``latency="estimate"``. Reported in ``latency``
+        (``late_commands`` of ``switches``).
 
     Returns
     -------
@@ -503,9 +628,35 @@ def fit_twin(
     def cfg_at(x: np.ndarray) -> Any:
         return apply_overrides(base, {k: float(v) for k, v in zip(ks, x)})
 
+    jitter = (latency == "estimate") if latency_jitter is None else bool(latency_jitter)
+    late: list[np.ndarray | None] = [None]    # per-row lateness in force (late_commands)
+
+    def find_late(x: np.ndarray, current: np.ndarray | None = None) -> np.ndarray | None:
+        """The late commands at ``x``: :func:`late_commands`' answer, none late, or ``current``,
+        whichever replays the log best (so a new answer never makes the fit's cost worse)."""
+        if not jitter:
+            return None
+        cfg = cfg_at(x)
+        try:
+            cands = [None, late_commands(log, cfg, c, pre_steps, sc)]
+        except (SimulationError, PneumpcConfigError):
+            return current
+        if current is not None:
+            cands.append(current)
+        best_c, best_v = math.inf, None
+        for cand in cands:
+            n_rep[0] += 2
+            try:
+                v = _cost(replay(log, cfg, c, pre_steps, cand), log, chans, sc)
+            except SimulationError:
+                continue
+            if v < best_c:
+                best_c, best_v = v, cand
+        return best_v
+
     def run(x: np.ndarray) -> np.ndarray:
         n_rep[0] += 1
-        rep = replay(log, cfg_at(x), c, pre_steps)
+        rep = replay(log, cfg_at(x), c, pre_steps, late[0])
         return np.concatenate([rep[ch] for ch in chans])
 
     fail = np.full(obs.size, 1e3)
@@ -531,18 +682,21 @@ def fit_twin(
         nonlocal base
         base = apply_overrides(base, {"params.timing.d_hw": int(d_hw)})
 
-    def scan(x: np.ndarray, cands: Sequence[int]) -> dict[int, float]:
+    def scan(x: np.ndarray, cands: Sequence[int], with_late: bool = False
+             ) -> tuple[dict[int, float], dict[int, np.ndarray | None]]:
         out: dict[int, float] = {}
+        lates: dict[int, np.ndarray | None] = {}
         keep = base
         for dh in cands:
             with_dhw(dh)
+            lates[int(dh)] = find_late(x) if with_late else None
             try:
-                out[int(dh)] = _cost(replay(log, cfg_at(x), c, pre_steps), log, chans, sc)
+                out[int(dh)] = _cost(replay(log, cfg_at(x), c, pre_steps, lates[int(dh)]), log, chans, sc)
             except (SimulationError, PneumpcConfigError):
                 out[int(dh)] = math.inf
             n_rep[0] += 1
         _restore(keep)
-        return out
+        return out, lates
 
     def _restore(cfg: Any) -> None:
         nonlocal base
@@ -552,11 +706,13 @@ def fit_twin(
         cands = sorted({int(v) for v in latency_range if int(v) >= 0})
         if not cands:
             raise PneumpcInputError(f"latency_range {latency_range!r} needs integers >= 0")
-        costs = scan(x0, cands)
+        costs, _ = scan(x0, cands)
         ranked = sorted(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
         best = ranked[0]
         lat.update(method="replay cost over params.timing.d_hw at the start values; short fits "
-                          "at the three best; the full fit at the best of those",
+                          "at the three best; the full fit at the best of those"
+                          + ("; at each, which commands acted one sample later (late_commands)"
+                             if jitter else ""),
                    cost_start={str(k): v for k, v in costs.items()})
         with_dhw(best)
     elif latency == "config":
@@ -575,37 +731,81 @@ def fit_twin(
                              diff_step=1e-2, x_scale=1.0,
                              max_nfev=nfev or max_nfev or 100 * (len(ks) + 1))
 
-    z_start = x0 / typ
-    if latency == "estimate" and len(ranked) > 1:
-        # the start values may be far enough off to prefer a wrong delay: a short fit at each of
-        # the three best delays, the full fit from the best of them
-        short = {}
-        for dh in ranked[:3]:
-            with_dhw(dh)
-            short[dh] = solve(x0 / typ, 10 * (len(ks) + 1))
-        best = min(short, key=lambda k: (float(short[k].cost), abs(k - d_hw0)))
-        lat["short_fit_cost"] = {str(k): 2.0 * float(v.cost) for k, v in short.items()}
-        with_dhw(best)
-        z_start = short[best].x
-    sol = solve(z_start)
-    if latency == "estimate":
-        # the latency again at the fitted values: a neighbour that fits better is refitted once
-        xf = np.clip(sol.x * typ, lo, hi)
-        near = [v for v in (best - 1, best + 1) if v >= 0]
-        costs_fit = scan(xf, near)
-        costs_fit[best] = 2.0 * float(sol.cost)
-        nb = min(costs_fit, key=lambda k: (costs_fit[k], abs(k - best)))
-        if nb != best:
-            best = nb
+    def search(late_first: bool) -> tuple[Any, int, np.ndarray | None, Any, dict[str, Any]]:
+        """One path of the fit: (solution, d_hw, late commands, base config, latency notes).
+        ``late_first``: the late commands are found at the start values, before any fit; else
+        at the fitted values, and the fit is refined with them."""
+        info: dict[str, Any] = {}
+        best = int(base.params.timing.d_hw)
+        late[0] = None
+        z_start = x0 / typ
+        if latency == "estimate" and len(ranked) > 1:
+            # the start values may be far enough off to prefer a wrong delay: a short fit at each
+            # of the three best delays, the full fit from the best of them
+            short, short_late = {}, {}
+            for dh in ranked[:3]:
+                with_dhw(dh)
+                late[0] = short_late[dh] = find_late(x0) if late_first else None
+                short[dh] = solve(x0 / typ, 10 * (len(ks) + 1))
+            best = min(short, key=lambda k: (float(short[k].cost), abs(k - d_hw0)))
+            info["short_fit_cost"] = {str(k): 2.0 * float(v.cost) for k, v in short.items()}
             with_dhw(best)
+            late[0] = short_late[best]
+            z_start = short[best].x
+        elif late_first:
+            late[0] = find_late(x0)
+        sol = solve(z_start)
+        for _ in range(LATE_ROUNDS if jitter else 0):
+            # which commands were late, at the fitted values; refitted while that changes
+            new = find_late(np.clip(sol.x * typ, lo, hi), late[0])
+            if new is late[0] or (new is not None and late[0] is not None
+                                  and np.array_equal(new, late[0])):
+                break
+            late[0] = new
             sol = solve(sol.x)
-        lat["cost_fit"] = {str(k): v for k, v in sorted(costs_fit.items())}
+        if latency == "estimate":
+            # the latency again at the fitted values: a neighbour that fits better is refitted once
+            xf = np.clip(sol.x * typ, lo, hi)
+            near = [v for v in (best - 1, best + 1) if v >= 0]
+            costs_fit, near_late = scan(xf, near, with_late=jitter)
+            costs_fit[best] = 2.0 * float(sol.cost)
+            nb = min(costs_fit, key=lambda k: (costs_fit[k], abs(k - best)))
+            if nb != best:
+                best = nb
+                with_dhw(best)
+                late[0] = near_late[best]
+                sol = solve(sol.x)
+            info["cost_fit"] = {str(k): v for k, v in sorted(costs_fit.items())}
+        return sol, best, late[0], base, info
+
+    start_base = base
+    paths = [search(False)]
+    if jitter:
+        # the late commands found at the start values can be the start's model error, not the
+        # log's (a start 30 % off flags most switches); found at a fit they can come too late
+        # to undo a fit the jitter misled (a Modbus log): both paths, the better one kept
+        _restore(start_base)
+        paths.append(search(True))
+        lat["paths_cost"] = {"late_after_fit": 2.0 * float(paths[0][0].cost),
+                             "late_at_start": 2.0 * float(paths[1][0].cost)}
+    sol, best, late[0], chosen_base, info = min(paths, key=lambda p: float(p[0].cost))
+    _restore(chosen_base)
+    lat.update(info)
     Ts = float(log["Ts"])
     d_sw = int(base.params.timing.d_sw)
     lat.update(value=int(best), delay_samples=d_sw + int(best), delay_ms=(d_sw + int(best)) * Ts * 1e3)
+    if jitter:
+        modes = np.asarray(log["mode"])
+        switch = np.r_[False, modes[1:] != modes[:-1]]
+        if c == "VC":
+            pumps = np.asarray(log["pump_on"])
+            switch |= np.r_[False, pumps[1:] != pumps[:-1]]
+        n_late = int(np.sum(late[0])) if late[0] is not None else 0
+        lat.update(switches=int(np.sum(switch)), late_commands=n_late,
+                   late_rows=[int(i) for i in np.flatnonzero(late[0])] if late[0] is not None else [])
     elapsed = time.perf_counter() - t0
     xf = np.clip(sol.x * typ, lo, hi)
-    fit_rep = replay(log, cfg_at(xf), c, pre_steps)
+    fit_rep = replay(log, cfg_at(xf), c, pre_steps, late[0])
     m, n = obs.size, len(ks)
     s2 = 2.0 * float(sol.cost) / max(m - n, 1)
     jac = np.asarray(sol.jac)
@@ -622,9 +822,9 @@ def fit_twin(
         res[ch] = {"rms_start": float(np.sqrt(np.mean(d0 ** 2))), "max_start": float(np.max(np.abs(d0))),
                    "rms": float(np.sqrt(np.mean(d1 ** 2))), "max": float(np.max(np.abs(d1))),
                    "unit": "m" if ch == "y_m" else "Pa", "scale": sc[ch]}
-        if not res[ch]["rms"] < res[ch]["rms_start"]:
+        if res[ch]["rms"] > (1.0 + CHANNEL_WORSE) * res[ch]["rms_start"]:
             warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} {res[ch]['unit']} is "
-                            f"not better than the start's {res[ch]['rms_start']:.3g}")
+                            f"worse than the start's {res[ch]['rms_start']:.3g}")
     fit_cost = _cost(fit_rep, log, chans, sc)
     if not fit_cost < start_cost:
         warnings.insert(0, f"the fitted residual (cost {fit_cost:.4g}) is not better than the start's "
