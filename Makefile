@@ -18,8 +18,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[all,test]'
 	touch $(STAMP)
 
+# the suite in two parts (tests/conftest.py): the parallel part on TEST_WORKERS processes, then the
+# timing-sensitive `serial` tests alone; the second part runs even when the first fails
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=25
+	@rc=0; $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m 'not serial' --durations=25 || rc=$$?; \
+	$(BIN)/python -m pytest -q -m serial --durations=15 || rc=$$?; \
+	exit $$rc
 
 reproduce: $(STAMP)
 	$(BIN)/pneumpc reproduce --out $(OUT)
