@@ -14,7 +14,10 @@ depend on the machine's load, so they can be measured on a shared machine;
 
 Prints one JSON document: per fault the first alarm after the onset, the
 detection time [ms], whether it names the target, the action, and the
-alarms before the onset (false alarms); and the baseline's alarms.
+alarms before the onset (false alarms); when the fault could first show
+(``observable_ms``: its valve or pump asked to act, the carriage moving;
+``latent``: never in its window) and the detection time counted from there;
+and the baseline's alarms.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def main() -> None:
     from pneumpc.experiments.registry import get_experiment
     from pneumpc.loop import ControlLoop, n_samples
     from pneumpc.rig.campaign import REFERENCE, TARGET_KINDS, campaign_faults
+    from pneumpc.rig.faults import observable_from
     from pneumpc.rig.twin import TwinRig
 
     c = args.circuit
@@ -67,6 +71,7 @@ def main() -> None:
         tw.reset()
         loop.start()
         pending, pre, err = None, 0, []
+        track: dict[str, list] = {"t": [], "mode": [], "pump": [], "y": []}
         while not loop.done:
             if pending is not None:
                 tw.write(pending)
@@ -74,7 +79,10 @@ def main() -> None:
             cmd = loop.decide(m)
             pending = cmd.outputs
             if cmd.phase == "track":
-                err.append(abs(cmd.yd - tw.truth()["y"]))
+                y_true = tw.truth()["y"]
+                err.append(abs(cmd.yd - y_true))
+                for key, v in (("t", cmd.k * Ts), ("mode", cmd.mode), ("pump", cmd.pump_on), ("y", y_true)):
+                    track[key].append(v)
             else:
                 pre += 1
         alarms = det.alarm_dicts
@@ -83,7 +91,15 @@ def main() -> None:
             continue
         onset = f.start_s - pre * Ts          # on the tracking clock
         sc = score_detection(f.target, alarms, onset, onset + f.duration_s)
+        # when it could first show (its component asked to act, the carriage moving; D-DG5)
+        obs = observable_from(f, c, np.array(track["t"]), np.array(track["mode"]), np.array(track["pump"]),
+                              np.array(track["y"]), onset, onset + f.duration_s)
+        after = None if obs is None or sc["detection_ms"] is None else sc["detection_ms"] - obs * 1e3
         rows.append({"fault": f.spec, "kind": f.kind, "target": f.target, **sc,
+                     "observable_ms": None if obs is None else obs * 1e3, "latent": obs is None,
+                     "detection_after_observable_ms": after,
+                     "within_300ms_of_observable_and_isolated": bool(sc["isolated"] and after is not None
+                                                                     and after <= 300.0),
                      "target_kind": f.kind in TARGET_KINDS,
                      "within_300ms_and_isolated": bool(sc["isolated"] and sc["detection_ms"] is not None
                                                        and sc["detection_ms"] <= 300.0),
@@ -93,6 +109,8 @@ def main() -> None:
            "only": args.only or "all",
            "thresholds": th.source, "baseline_alarms": rows[0]["alarms"],
            "target_faults": len(tgt), "target_met": sum(r["within_300ms_and_isolated"] for r in tgt),
+           "met_from_observable": sum(r["within_300ms_of_observable_and_isolated"] for r in tgt),
+           "latent": [r["fault"] for r in tgt if r["latent"]],
            "faults": rows[1:], "wall_time_s": time.time() - t_begin}
     print(json.dumps(doc, indent=1, default=lambda o: None if isinstance(o, float) and math.isnan(o) else str(o)))
 

@@ -14,7 +14,9 @@ from pneumpc.rig.faults import KINDS, parse_fault
 FIELDS = {"fault", "survived", "detected", "safe_state_ms", "max_abs_error_mm", "recovered",
           "data_complete",
           # SPEC 20: the fault detector's verdict
-          "detection_ms", "isolated", "action", "alarms"}
+          "detection_ms", "isolated", "action", "alarms",
+          # when the fault could first show (D-DG5): its component asked to act
+          "observable_ms", "latent", "detection_after_observable_ms"}
 
 
 def test_the_standard_campaign_covers_every_kind_both_directions():
@@ -44,11 +46,15 @@ def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
     for e in doc["faults"][1:]:
         assert e["detected"] and e["isolated"], e
         assert e["detection_ms"] >= 0.0 and e["false_alarms"] == 0, e
+        # a stuck sensor and a stuck-open exhaust valve act at once: observable from the onset
+        assert e["observable_ms"] == 0.0 and not e["latent"], e
+        assert e["detection_after_observable_ms"] == e["detection_ms"], e
         if e["detection_ms"] > 300.0:  # checked at the end: every other assertion runs first
             late.append((e["fault"], e["detection_ms"]))
     md = (tmp_path / "faults.md").read_text()
     assert "Baseline (no fault)" in md and "stuck-open:EV1" in md
-    assert "Fault detection (SPEC 20)" in md
+    assert "Fault detection (SPEC 20)" in md and "observable from [ms]" in md
+    assert loss["observable_ms"] is None and not loss["latent"]     # a link fault: not judged
     # the real-time Modbus baseline raises no alarm (D-DG9: the detector's delay is the rig's)
     assert doc["baseline"]["alarms"] == [], doc["baseline"]["alarms"]
     assert (tmp_path / "faults.html").read_text().startswith("<!doctype html>")

@@ -24,7 +24,7 @@ import numpy as np
 
 from pneumpc.loop import n_samples
 from pneumpc.diagnosis import score_detection
-from pneumpc.rig.faults import Fault, parse_fault
+from pneumpc.rig.faults import Fault, observable_from, parse_fault
 
 __all__ = ["run_campaign", "campaign_faults", "REFERENCE"]
 
@@ -107,7 +107,7 @@ class _ServerProcess:
 
 
 def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | None,
-           t_track0: float, n_expected: int, Ts: float, error: str) -> dict[str, Any]:
+           t_track0: float, n_expected: int, Ts: float, error: str, circuit: str) -> dict[str, Any]:
     """One faults.json entry from a finished run."""
     r = run.result if run is not None else None
     e: dict[str, Any] = {"fault": fault.spec if fault else "none", "kind": fault.kind if fault else ""}
@@ -163,6 +163,14 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     e["action"] = sc["action"]
     e["alarm"] = sc["alarm"]
     e["false_alarms"] = sc["false_alarms"] if fault is not None else len(alarms)
+    # when the fault could first show (its component asked to act; D-DG5), and the detector's
+    # delay counted from there; detection_ms (SPEC 20) still counts from the onset
+    obs = (observable_from(fault, circuit, t, modes, d["pump_on"], d["y_true_m"], a, b)
+           if fault is not None else None)
+    e["observable_ms"] = None if obs is None else round(obs * 1e3, 3)
+    e["latent"] = bool(fault is not None and not link and obs is None)
+    e["detection_after_observable_ms"] = (
+        None if obs is None or sc["detection_ms"] is None else round(sc["detection_ms"] - obs * 1e3, 3))
     e["detected"] = sc["detected"] or bool(reasons) or (link and bool(trips))
     e["detected_by"] = ([f"alarm {sc['alarm']}"] if sc["detected"] else []) + reasons + (
         ["watchdog"] if trips and link else [])
@@ -227,7 +235,7 @@ def run_campaign(circuit: str, out_dir: str | Path, *, duration_s: float = 4.0,
             t_track0_run = float(run.result.init_time_s)
         else:
             t_track0_run = 0.0
-        e = _entry(fault, run, srv, base, t_track0_run, n_expected, Ts, error)
+        e = _entry(fault, run, srv, base, t_track0_run, n_expected, Ts, error, circuit)
         if fault is None:
             base = e
         else:
@@ -259,6 +267,7 @@ def _rows(doc: dict[str, Any]) -> list[list[str]]:
         iso = e.get("isolated")
         rows.append([e["fault"], "yes" if e["survived"] else "NO", "yes" if e["detected"] else "no",
                      ", ".join(e.get("detected_by", [])) or "—", _f(e.get("detection_ms"), ".0f"),
+                     "latent" if e.get("latent") else _f(e.get("observable_ms"), ".0f"),
                      "—" if iso is None else ("yes" if iso else "NO"), e.get("action") or "—",
                      _f(e["safe_state_ms"], ".0f"),
                      _f(e["max_abs_error_mm"]), _f(e.get("rmse_mm")), _f(e.get("delta_rmse_mm"), "+.2f"),
@@ -266,7 +275,8 @@ def _rows(doc: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
-_HEAD = ["fault", "survived", "detected", "by", "detection [ms]", "isolated", "action",
+_HEAD = ["fault", "survived", "detected", "by", "detection [ms]", "observable from [ms]", "isolated",
+         "action",
          "safe state [ms]", "max abs error [mm]",
          "RMSE [mm]", "ΔRMSE [mm]", "recovered", "data complete"]
 
@@ -291,6 +301,17 @@ def _verdict(doc: dict[str, Any]) -> list[str]:
                + (f"; not: {', '.join(e['fault'] for e in tgt if e not in ok)}." if len(ok) < len(tgt)
                   else ".")
                + f" Alarms on the baseline run: {len(base.get('alarms') or [])}.")
+    # the same, counted from when each fault could first show (its component asked to act)
+    late = [e for e in tgt if e not in ok and e.get("isolated") and e.get("detection_after_observable_ms")
+            is not None and e["detection_after_observable_ms"] <= 300.0]
+    latent = [e["fault"] for e in tgt if e.get("latent")]
+    if late or latent:
+        out.append("Counted from when the fault could first show instead (its valve or pump asked "
+                   "to act, the carriage moving): "
+                   + (f"{len(late)} more within 300 ms and isolated ({', '.join(e['fault'] for e in late)})"
+                      if late else "no more within 300 ms")
+                   + (f"; latent throughout its window (nothing asked its component to act): "
+                      f"{', '.join(latent)}" if latent else "") + ".")
     bad = [e["fault"] for e in doc["faults"] if not (e["survived"] and e["data_complete"])]
     out.append("Every fault survived with complete data." if not bad else
                "NOT survived or incomplete: " + ", ".join(bad) + ".")
@@ -307,7 +328,9 @@ def _summary_md(doc: dict[str, Any]) -> str:
     lines += ["| " + " | ".join(r) + " |" for r in _rows(doc)]
     lines += ["", "max abs error: |yd - y_true| during the fault and 1 s after; safe state: time "
               "from the fault's onset to the first fallback sample (comms-loss: to the rig's "
-              "watchdog switching every output off)."]
+              "watchdog switching every output off); observable from: the first sample after the "
+              "onset at which the fault could show in a residual (its valve or pump asked to act, "
+              "the carriage moving; latent: at none)."]
     return "\n".join(lines) + "\n"
 
 

@@ -14,10 +14,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pneumpc.errors import PneumpcInputError
 
 __all__ = ["Fault", "parse_fault", "parse_faults", "KINDS", "SENSORS", "targets_for",
-           "apply_sensor_faults"]
+           "apply_sensor_faults", "observable_from"]
 
 SENSORS = ("y", "pa", "pb", "pt", "n_a", "n_b")
 VALVES = ("CV1", "CV2", "EV1", "EV2")
@@ -193,3 +195,70 @@ def apply_sensor_faults(meas: Any, t: float, faults: "tuple[Fault, ...]", held: 
         return meas
     return Measurement(meas.t, vals["y"], vals["pa"], vals["pb"], vals["pt"],
                        vals["n_a"], vals["n_b"])
+
+
+#: the mode that asks each valve to open (SPEC 1.1)
+_OPEN_MODE = {"CV1": 2, "CV2": 3, "EV1": 4, "EV2": 5}
+#: carriage travel from which a frozen position reading contradicts the model [m]
+MOVED_M = 1e-4
+#: a DPC pump still turns this long after its valve closes (motor spin-down, SPEC 2.6) [s]
+SPIN_DOWN_S = 0.2
+
+
+def observable_from(fault: Fault, circuit: str, t_s: np.ndarray, mode: np.ndarray,
+                    pump_on: np.ndarray, y_true_m: np.ndarray, onset_s: float,
+                    end_s: float) -> float | None:
+    """When, inside its window, a fault can first show in any residual (issue 19, D-DG5).
+
+    A charge or exhaust valve stuck closed shows when it is asked to open, a failed pump when it
+    is asked to run (DPC: pump A with M2, B with M3; VC: the pump switch), a frozen position
+    reading when the carriage moves (by :data:`MOVED_M`), a DPC charge valve stuck open while its
+    pump still turns after the valve was to close (within :data:`SPIN_DOWN_S`); a valve stuck
+    open otherwise, a leak and the other sensor faults act at once. This is the time from which the detector's delay can fairly be
+    counted; SPEC 20's 300 ms still counts from the onset (``detection_ms``).
+
+    Parameters
+    ----------
+    fault : Fault
+        The injected fault (``comms-*`` faults are not judged here: None).
+    circuit : {"DPC", "VC"}
+    t_s, mode, pump_on, y_true_m : numpy.ndarray
+        The run's tracking clock [s], commanded modes 1..5, VC pump switch, true position [m].
+    onset_s, end_s : float
+        The fault's window on that clock [s].
+
+    Returns
+    -------
+    float or None
+        Seconds after ``onset_s`` of the first sample at which the fault can show; None if it
+        cannot at any sample of the window (latent throughout).
+    """
+    if fault.kind.startswith("comms"):
+        return None
+    t = np.asarray(t_s, dtype=float)
+    win = (t >= onset_s - 1e-9) & (t < end_s)
+    if fault.kind == "stuck-closed":
+        use = np.asarray(mode) == _OPEN_MODE[fault.target]
+    elif fault.kind == "pump-fail":
+        if circuit == "DPC":
+            use = np.asarray(mode) == (2 if fault.target == "A" else 3)
+        else:
+            use = np.asarray(pump_on).astype(bool)
+    elif fault.kind == "stuck-open" and circuit == "DPC" and fault.target in ("CV1", "CV2"):
+        # DPC's charge valve opens onto its own pump: stuck open it passes air only while the
+        # pump still turns after the valve was to close (spin-down, SPEC 2.6)
+        m = np.asarray(mode)
+        opened = (m == _OPEN_MODE[fault.target]).astype(float)
+        k = max(int(round(SPIN_DOWN_S / max(float(t[1] - t[0]), 1e-9))), 1) if t.size > 1 else 1
+        recent = np.convolve(opened, np.ones(k), mode="full")[:t.size] - opened > 0
+        use = (m != _OPEN_MODE[fault.target]) & recent
+    elif fault.kind == "stuck" and fault.target == "y":
+        y = np.asarray(y_true_m, dtype=float)
+        i0 = np.flatnonzero(win)
+        if not i0.size:
+            return None
+        use = np.abs(y - y[i0[0]]) > MOVED_M
+    else:
+        use = np.ones(t.size, dtype=bool)
+    hit = np.flatnonzero(win & use)
+    return None if not hit.size else float(max(t[hit[0]] - onset_s, 0.0))
