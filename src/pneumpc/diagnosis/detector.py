@@ -32,7 +32,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from pneumpc.diagnosis.residuals import CHANNELS, ResidualGenerator, _meas_rows, replay_residuals
+from pneumpc.control import layout as L
+from pneumpc.diagnosis import _kernel as K
+from pneumpc.diagnosis.residuals import (
+    CHANNELS, ResidualGenerator, _check_backend, _meas_rows, _read, replay_residuals,
+)
 from pneumpc.diagnosis.thresholds import Thresholds, load_thresholds
 from pneumpc.errors import PneumpcConfigError
 from pneumpc.signals import Measurement
@@ -174,27 +178,21 @@ def isolate(channel: str, sign: int, context: str, circuit: str, *, motor_low: b
     return ("stuck-open", cv)
 
 
-class FaultDetector:
-    """Residuals, decision tests, isolation and reactions (see the module docstring).
-
-    Parameters
-    ----------
-    circuit : str
-        "DPC" or "VC".
-    params : SystemParams
-        The controller's model of the rig.
-    thresholds : Thresholds, optional
-        Default: the packaged ones of ``circuit`` (:func:`load_thresholds`).
-    d : int, optional
-        Actuation delay the controller assumes [samples].
-    reactions : mapping, optional
-        Kind (or ``KIND:TARGET``) to action; missing kinds: :data:`DEFAULT_REACTIONS`.
-    Ts : float, optional
-        Sample period [s] (``params.timing.Ts``), for the alarm times.
+class _PythonFaultDetector:
+    """The Python reference of :class:`FaultDetector` (``backend="python"``): the oracle the
+    compiled detector is tested against, bit for bit (tests/diagnosis/test_compiled.py, D-DG10).
+    Same parameters and attributes.
     """
+
+    _backend = "python"
 
     def __init__(self, circuit: str, params: Any, thresholds: Thresholds | None = None, *,
                  d: int | None = None, reactions: Mapping[str, str] | None = None) -> None:
+        self._setup(circuit, params, thresholds, d, reactions)
+        self.reset()
+
+    def _setup(self, circuit: str, params: Any, thresholds: Thresholds | None, d: int | None,
+               reactions: Mapping[str, str] | None) -> None:
         if circuit not in ("DPC", "VC"):
             raise PneumpcConfigError(f"circuit = {circuit!r} must be 'DPC' or 'VC'")
         self.circuit = circuit
@@ -207,7 +205,7 @@ class FaultDetector:
             if v not in ACTIONS:
                 raise PneumpcConfigError(f"reaction {k}={v!r}: the action must be one of {ACTIONS}")
             self.reactions[k] = v
-        self.gen = ResidualGenerator(circuit, params, d=d)
+        self.gen = ResidualGenerator(circuit, params, d=d, backend=self._backend)
         self.Ts = float(params.timing.Ts)
         th = self.thresholds
         self._scale = np.array([th.scale[c] for c in CHANNELS], dtype=float)
@@ -217,7 +215,6 @@ class FaultDetector:
         self._nu = float(th.nu)
         self._live = [(i, c) for i, c in enumerate(CHANNELS) if self._exists(c)]
         self._order = [(_IY, "y")] + [(i, c) for i, c in enumerate(CHANNELS) if c != "y"]
-        self.reset()
 
     def reset(self) -> None:
         """No history, no alarms."""
@@ -455,6 +452,133 @@ class FaultDetector:
         return [a]
 
 
+#: the detector's kind per test of the compiled kernel (missing, flat, spike)
+_TEST_KINDS = ("dropout", "stuck", "spike")
+
+
+class FaultDetector(_PythonFaultDetector):
+    """Residuals, decision tests, isolation and reactions (see the module docstring).
+
+    The per-sample work -- the residual generator's step, the flat-line and missing tests,
+    the spike rule and the CUSUMs -- is one compiled call
+    (:func:`pneumpc.diagnosis._kernel.detector_step`) over state arrays; it reports the tests
+    that fired, and isolation, reactions and alarms are done here in Python (they run only when
+    a test fires). ``backend="python"`` returns the Python reference instead (same interface;
+    the compiled one equals it bit for bit, D-DG10).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    params : SystemParams
+        The controller's model of the rig.
+    thresholds : Thresholds, optional
+        Default: the packaged ones of ``circuit`` (:func:`load_thresholds`).
+    d : int, optional
+        Actuation delay the controller assumes [samples].
+    reactions : mapping, optional
+        Kind (or ``KIND:TARGET``) to action; missing kinds: :data:`DEFAULT_REACTIONS`.
+    backend : str
+        "numba" (default) or "python" (the reference implementation).
+    """
+
+    _backend = "numba"
+
+    def __new__(cls, *args: Any, backend: str = "numba", **kwargs: Any) -> Any:
+        if _check_backend(backend) == "python" and cls is FaultDetector:
+            return _PythonFaultDetector(*args, **kwargs)
+        return super().__new__(cls)
+
+    def __init__(self, circuit: str, params: Any, thresholds: Thresholds | None = None, *,
+                 d: int | None = None, reactions: Mapping[str, str] | None = None,
+                 backend: str = "numba") -> None:
+        self._setup(circuit, params, thresholds, d, reactions)
+        DP = np.empty(K.DP_SIZE)
+        DP[K.DP_SCALE:K.DP_SCALE + 6] = self._scale
+        DP[K.DP_H:K.DP_H + 6] = self._h
+        DP[K.DP_SPIKE:K.DP_SPIKE + 6] = self._spike
+        DP[K.DP_FLAT:K.DP_FLAT + 6] = [-1.0 if f is None else float(f) for f in self._flat]
+        DP[K.DP_NU] = self._nu
+        DP[K.DP_TWO] = 2.0
+        self._DP = DP
+        self._DF = np.empty(K.DF_SIZE)
+        self._DI = np.empty(K.DI_SIZE, np.int64)
+        self._EV = np.empty((K.EV_MAX, K.E_SIZE))
+        self.reset()
+
+    def reset(self) -> None:
+        """No history, no alarms."""
+        super().reset()
+        DF, DI = self._DF, self._DI
+        DF[:] = 0.0
+        DF[K.DF_YLAST] = math.nan
+        DF[K.DF_LAST:K.DF_LAST + 6] = math.nan
+        DF[K.DF_Z:K.DF_Z + 6] = math.nan
+        DI[:] = 0
+        for i, c in enumerate(CHANNELS):
+            DI[K.DI_LIVE + i] = 1 if self._exists(c) else 0
+        self._sync()
+
+    # ------------------------------------------------------------------ API
+    def update(self, meas: Measurement, t_s: float | None = None) -> list[Alarm]:
+        """Feed the reading of one sample (before its command); the alarms it raised."""
+        gen = self.gen
+        _read(meas, gen._x)
+        n = K.detector_step(gen._x, gen._F, gen._I, gen._P, gen._C, gen.mp, L.MODE_TABLE, gen._r,
+                            self._DP, self._DF, self._DI, self._EV)
+        self.z = self._DF[K.DF_Z:K.DF_Z + 6].copy()
+        if not n:
+            return []
+        if n > K.EV_MAX:  # pragma: no cover - bounded by construction (36 per sample)
+            raise RuntimeError(f"fault detector: {n} events in one sample, room for {K.EV_MAX}")
+        t = (int(self._DI[K.DI_K]) - 1) * self.Ts if t_s is None else float(t_s)
+        new: list[Alarm] = []
+        for e in self._EV[:n].tolist():
+            test, i = int(e[K.E_TEST]), int(e[K.E_CH])
+            c = CHANNELS[i]
+            if test == K.T_MISSING:
+                new += self._raise(t, "dropout", c, c, 1.0, "missing")
+            elif test == K.T_FLAT:
+                new += self._raise(t, "stuck", c, c, e[K.E_STAT], "flat")
+            elif test == K.T_SPIKE:
+                new += self._raise(t, "spike", c, c, e[K.E_STAT], "spike")
+            else:
+                kind, target = isolate(
+                    c, 1 if int(e[K.E_S]) == 0 else -1, K.CTX_NAMES[int(e[K.E_CTX])],
+                    self.circuit, motor_low=bool(e[K.E_LOW]), fraction=e[K.E_FRAC],
+                    other_valve=bool(e[K.E_OTHER]), position_frozen=bool(e[K.E_FROZEN]))
+                new += self._raise(t, kind, target, c, e[K.E_STAT], "cusum")
+        return new
+
+    def skip(self) -> None:
+        """A sample the loop commanded safe without judging a reading (every output off)."""
+        self.gen.skip(1, False)
+        self._DI[K.DI_K] += 1
+
+    @property
+    def g_max(self) -> dict[str, float]:
+        """The largest CUSUM statistic each channel reached since :meth:`reset` [-]."""
+        return dict(zip(CHANNELS, self._DF[K.DF_GMAX:K.DF_GMAX + 6].tolist()))
+
+    # ------------------------------------------------------------ internals
+    def _raise(self, t: float, kind: str, target: str, channel: str, stat: float,
+               test: str) -> list[Alarm]:
+        out = super()._raise(t, kind, target, channel, stat, test)
+        if out:
+            self._sync()
+        return out
+
+    def _sync(self) -> None:
+        """The kernel's view of the alarms raised so far: which sensors are degraded, and per
+        test and channel whether an alarm would be new and whether its reaction degrades."""
+        DI = self._DI
+        for i, c in enumerate(CHANNELS):
+            DI[K.DI_DEG + i] = 1 if c in self.degraded else 0
+            for tst, kind in enumerate(_TEST_KINDS):
+                DI[K.DI_EMIT + 6 * tst + i] = 0 if (kind, c) in self._seen else 1
+                DI[K.DI_DEGR + 6 * tst + i] = 1 if self._action(kind, c) == "degrade" else 0
+
+
 def _f(v: object) -> float:
     try:
         x = float(v)  # type: ignore[arg-type]
@@ -465,14 +589,16 @@ def _f(v: object) -> float:
 
 def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
                   thresholds: Thresholds | None = None, d: int | None = None,
-                  t_s: np.ndarray | None = None, clock: bool = False) -> list[Alarm]:
+                  t_s: np.ndarray | None = None, clock: bool = False,
+                  backend: str = "numba") -> list[Alarm]:
     """The alarms a detector would raise on a recorded run (reactions are recorded, not played).
 
     ``t_s`` [s]: the time of each row (default: the series' ``t_s``), for the alarm times.
     ``clock``: the readings carry that time as the rig's sample clock (a repeated or skipped
     sample is then not judged, D-DG8); by default the rows are taken as consecutive samples.
+    ``backend``: as in :class:`FaultDetector`.
     """
-    det = FaultDetector(circuit, params, thresholds, d=d)
+    det = FaultDetector(circuit, params, thresholds, d=d, backend=backend)
     y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
     ts = np.asarray(series["t_s"], float) if t_s is None and "t_s" in series else t_s
     for k in range(y.size):

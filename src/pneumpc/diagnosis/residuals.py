@@ -49,7 +49,9 @@ import numpy as np
 
 from pneumpc.control import layout as L
 from pneumpc.control.estimator import VelocityEstimator
+from pneumpc.diagnosis import _kernel as K
 from pneumpc.diagnosis._kernel import model_acceleration, model_rates
+from pneumpc.errors import PneumpcConfigError
 from pneumpc.signals import Measurement
 
 __all__ = ["ResidualGenerator", "CHANNELS", "UNITS", "replay_residuals"]
@@ -64,8 +66,10 @@ _IDX = {c: i for i, c in enumerate(CHANNELS)}
 CHAMBER_MODES = {"pa": (1, 3), "pb": (2, 4)}
 
 
-class ResidualGenerator:
-    """One-step-ahead residuals of the controller's model (see the module docstring).
+class _PythonResidualGenerator:
+    """The Python reference of :class:`ResidualGenerator` (``backend="python"``): the oracle the
+    compiled generator is tested against, bit for bit (tests/diagnosis/test_compiled.py, D-DG10).
+    Same parameters and attributes.
 
     Parameters
     ----------
@@ -338,6 +342,232 @@ class ResidualGenerator:
         self._pinv_prev = list(pinv)
 
 
+#: what ``backend`` may be (the compiled generator, or its Python reference)
+BACKENDS = ("numba", "python")
+
+
+def _check_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise PneumpcConfigError(
+            f"backend = {backend!r}: use 'numba' (compiled, the default) or 'python' (the "
+            f"reference implementation the compiled one is tested against)")
+    return backend
+
+
+class ResidualGenerator:
+    """One-step-ahead residuals of the controller's model (see the module docstring).
+
+    The per-sample work is one compiled call (:func:`pneumpc.diagnosis._kernel.generator_step`)
+    over state arrays this object owns; ``backend="python"`` returns the Python reference
+    instead (same interface; the compiled one equals it bit for bit, D-DG10).
+
+    Parameters
+    ----------
+    circuit : str
+        "DPC" or "VC".
+    params : SystemParams
+        The controller's model of the rig (``cfg.params``).
+    d : int, optional
+        Actuation delay the controller assumes [samples] (``timing.delay``).
+    extra_delay : int
+        Further samples of latency tolerated (default 2: the commands issued
+        ``d .. d + extra_delay`` samples before are all candidates).
+    stick_velocity : float
+        Breakaway friction rule's stick velocity [m/s] (the plant's rule).
+    speed_gain : float
+        Motor-speed observer gain [-]: each observer's estimate moves this far
+        towards the reading per sample (1: the one-step ARX; smaller: a motor
+        that does not follow its input, a failed pump, shows as a growing
+        residual instead of one ARX step's worth).
+    backend : str
+        "numba" (default) or "python" (the reference implementation).
+    """
+
+    def __new__(cls, *args: Any, backend: str = "numba", **kwargs: Any) -> Any:
+        if _check_backend(backend) == "python" and cls is ResidualGenerator:
+            return _PythonResidualGenerator(*args, **kwargs)
+        return super().__new__(cls)
+
+    def __init__(self, circuit: str, params: Any, *, d: int | None = None, extra_delay: int = 2,
+                 stick_velocity: float = 1e-3, speed_gain: float = 0.02,
+                 backend: str = "numba") -> None:
+        self.backend = "numba"
+        self.circuit = circuit
+        self.code = L.VC if circuit == "VC" else L.DPC
+        self.params = params
+        self.d = int(params.timing.delay if d is None else d)
+        self.extra = int(extra_delay)
+        self.speed_gain = float(speed_gain)
+        self.Ts = float(params.timing.Ts)
+        self.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
+        tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
+        self.lag = math.exp(-self.Ts / tau)
+        g = params.geometry
+        self.arx = []
+        for q in (params.pumps.A, params.pumps.B):
+            self.arx.append((np.asarray(q.arx.a, float), np.asarray(q.arx.b, float),
+                             int(q.arx.delay), float(q.speed_setpoint_rpm)))
+            if len(self.arx[-1][0]) > 4:
+                raise PneumpcConfigError(
+                    f"pump ARX order len(a) = {len(self.arx[-1][0])}: the residual generator's "
+                    f"speed observers keep 4 past speeds; use an ARX model with at most 4 a-terms")
+        if self.d < 0 or self.extra < 0:
+            raise PneumpcConfigError(
+                f"d = {self.d}, extra_delay = {self.extra} [samples]: both must be >= 0")
+        self._hist = 8 + self.d + self.extra + max(len(a[1]) + a[2] for a in self.arx)
+        H = self._hist
+        amax = max(len(a[0]) for a in self.arx)
+        bmax = max(len(a[1]) for a in self.arx)
+        C = np.zeros(K.C_SIZE, np.int64)
+        C[K.C_D], C[K.C_EXTRA], C[K.C_CODE], C[K.C_H] = self.d, self.extra, self.code, H
+        C[K.C_NPUMP] = 2 if self.code == L.DPC else 1
+        C[K.C_AMAX], C[K.C_BMAX] = amax, bmax
+        P = np.zeros(K.P_ARX + 2 * (amax + bmax))
+        P[K.P_TS], P[K.P_LAG], P[K.P_GAIN] = self.Ts, self.lag, self.speed_gain
+        P[K.P_YMIN], P[K.P_YMAX], P[K.P_TWO] = float(g.y_min), float(g.y_max), 2.0
+        for p, (ca, cb, delay, _) in enumerate(self.arx):
+            C[K.C_NA + p], C[K.C_NB + p], C[K.C_DEL + p] = len(ca), len(cb), delay
+            P[K.P_ARX + p * amax:K.P_ARX + p * amax + len(ca)] = ca
+            o = K.P_ARX + 2 * amax + p * bmax
+            P[o:o + len(cb)] = cb
+        self._C, self._P = C, P
+        # the motor input [RPM] of each command (mode index, VC pump switch), per pump: the same
+        # product the reference forms at every command
+        self._utab = [[[self.arx[p][3] * self._pump_on(p, (m, s)) for s in range(2)]
+                       for m in range(5)] for p in range(2)]
+        self._F = np.empty(K.F_U + 2 * H)
+        self._I = np.empty(K.I_CMD + 2 * H, np.int64)
+        self._x = np.empty(7)
+        self._r = np.empty(len(CHANNELS))
+        self.reset()
+
+    def reset(self) -> None:
+        """At rest, every earlier command M1 with the pump off."""
+        F, I = self._F, self._I
+        F[:] = math.nan
+        F[K.F_NOBS:K.F_NOBS + 24] = 0.0
+        F[K.F_U:] = 0.0
+        I[:] = 0
+        I[K.I_UNAMB:K.I_UNAMB + 3] = 1
+        I[K.I_TRUST:K.I_TRUST + 3] = 1
+        I[K.I_ESTGAP] = 1
+        self._head = 0
+        self.k = 0
+
+    # ------------------------------------------------------------------ API
+    def update(self, meas: Measurement) -> np.ndarray:
+        """Residuals (see :data:`CHANNELS`, raw SI) of the reading at ``t_k``; NaN where a channel
+        cannot be judged (no previous reading, a non-finite value, not on this circuit)."""
+        _read(meas, self._x)
+        K.generator_step(self._x, self._F, self._I, self._P, self._C, self.mp, L.MODE_TABLE,
+                         self._r)
+        return self._r.copy()
+
+    def commanded(self, mode: int, pump_on: bool) -> None:
+        """Record the command applied at ``t_k`` (call after :meth:`update`)."""
+        m = int(mode) - 1
+        sp = 1 if (pump_on and self.code == L.VC) else 0
+        h, H = self._head, self._hist
+        I, F, u = self._I, self._F, self._utab
+        I[K.I_CMD + h] = m
+        I[K.I_CMD + H + h] = sp
+        F[K.F_U + h] = u[0][m][sp]
+        F[K.F_U + H + h] = u[1][m][sp]
+        self._head = h = (h + 1) % H
+        I[K.I_HEAD] = h
+        self.k += 1
+
+    def skip(self, mode: int = 1, pump_on: bool = False) -> None:
+        """A sample without a judged reading (a safe sample of the rig loop): the command is
+        recorded, and the next reading has no previous one to be compared with."""
+        self.commanded(mode, pump_on)
+        F, I = self._F, self._I
+        I[K.I_HASPREV] = I[K.I_HASRATES] = I[K.I_SAMEPREV] = 0
+        F[K.F_ACC] = F[K.F_Y2] = math.nan
+
+    def pump_in_force(self) -> bool:
+        """VC: the pump switch of the command chosen as in force at the last update."""
+        return bool(self._I[K.I_SP])
+
+    def speed_estimate(self, channel: str) -> float:
+        """The one-step ARX prediction of motor speed ``channel`` ("n_a", "n_b") [RPM]."""
+        return float(self._F[K.F_NPRED + (0 if channel == "n_a" else 1)])
+
+    def estimate(self, channel: str) -> float:
+        """The model's estimate of pressure ``channel`` ("pa", "pb", "pt") now [Pa] (NaN if none)."""
+        return float(self._F[K.F_PEST + ("pa", "pb", "pt").index(channel)])
+
+    def trust(self, channel: str, ok: bool) -> None:
+        """Whether the last reading of a pressure channel may reset the model's estimate."""
+        self._I[K.I_TRUST + ("pa", "pb", "pt").index(channel)] = 1 if ok else 0
+
+    # the reference's attributes, read from the state arrays
+    @property
+    def p_est(self) -> list[float]:
+        """The model's estimate of each pressure [Pa] (pa, pb, pt), see :meth:`estimate`."""
+        return self._F[K.F_PEST:K.F_PEST + 3].tolist()
+
+    @property
+    def in_force(self) -> dict[str, int]:
+        """Per chamber channel, the mode index (0..4) of the candidate chosen at the last update."""
+        return dict(zip(("pa", "pb", "pt"), self._I[K.I_INF:K.I_INF + 3].tolist()))
+
+    @property
+    def unambiguous(self) -> dict[str, bool]:
+        """Per channel: True if every candidate command agreed (no switch in the window)."""
+        return {c: bool(v) for c, v in zip(("pa", "pb", "pt"),
+                                           self._I[K.I_UNAMB:K.I_UNAMB + 3].tolist())}
+
+    @property
+    def exhaust_fraction(self) -> dict[str, float]:
+        """pa/pb: the residual as a fraction of the exhaust valve's model flow rate [-]."""
+        return dict(zip(("pa", "pb"), self._F[K.F_EXF:K.F_EXF + 2].tolist()))
+
+    @property
+    def valve_rates(self) -> dict[str, tuple[float, float, float, float]]:
+        """pa/pb: (measured rate, model rate with both valves closed, with the charge valve open,
+        with the exhaust valve open) [Pa/s] at the last update."""
+        v = self._F[K.F_VR:K.F_VR + 8].tolist()
+        return {"pa": tuple(v[:4]), "pb": tuple(v[4:])}
+
+    @property
+    def gaps(self) -> int:
+        """Readings not compared with the previous one (clock gaps, D-DG8)."""
+        return int(self._I[K.I_GAPS])
+
+    # ------------------------------------------------------------ internals
+    def _pump_on(self, p: int, cmd: tuple[int, int]) -> float:
+        m, s = cmd
+        if self.code == L.VC:
+            return float(s) if p == 0 else 0.0
+        return float(L.MODE_TABLE[m, L.T_PUMPA if p == 0 else L.T_PUMPB])
+
+
+def _read(meas: Measurement, x: np.ndarray) -> None:
+    """The reading into ``x`` (y, pa, pb, pt, n_a, n_b, t): a value that is not a number is NaN
+    (the reference's ``float()`` or NaN); non-finite values are kept (the detector tells a
+    missing reading from them)."""
+    g = getattr
+    try:
+        x[0] = g(meas, "y", math.nan)
+        x[1] = g(meas, "pa", math.nan)
+        x[2] = g(meas, "pb", math.nan)
+        x[3] = g(meas, "pt", math.nan)
+        x[4] = g(meas, "n_a", math.nan)
+        x[5] = g(meas, "n_b", math.nan)
+        x[6] = g(meas, "t", math.nan)
+    except (TypeError, ValueError):
+        for i, c in enumerate(("y", "pa", "pb", "pt", "n_a", "n_b", "t")):
+            x[i] = _fk(g(meas, c, math.nan))
+
+
+def _fk(v: object) -> float:
+    try:
+        return float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def _f(v: object) -> float:
     try:
         x = float(v)  # type: ignore[arg-type]
@@ -360,10 +590,11 @@ def _meas_rows(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, ...]:
 
 
 def replay_residuals(circuit: str, series: Mapping[str, np.ndarray], *, params: Any,
-                     d: int | None = None) -> np.ndarray:
+                     d: int | None = None, backend: str = "numba") -> np.ndarray:
     """The raw residuals (``n x 6``, :data:`CHANNELS`) of a recorded run, sample by sample as
-    on the rig (the recorded reading, then the recorded command)."""
-    gen = ResidualGenerator(circuit, params, d=d)
+    on the rig (the recorded reading, then the recorded command); ``backend`` as in
+    :class:`ResidualGenerator`."""
+    gen = ResidualGenerator(circuit, params, d=d, backend=backend)
     y, pa, pb, pt, na, nb, mode, pump = _meas_rows(series)
     out = np.empty((y.size, len(CHANNELS)))
     for k in range(y.size):
