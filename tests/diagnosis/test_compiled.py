@@ -69,7 +69,8 @@ def _internals(det) -> tuple:
                 DF[K.DF_MLOW:K.DF_MLOW + 2], DI[K.DI_QUIET], DI[K.DI_YSAME],
                 DI[K.DI_SAME:K.DI_SAME + 6], DI[K.DI_K], ev, hyp)
     return (list(det._gp), list(det._gm), list(det._pending), list(det._motor_low), det._quiet,
-            det._y_same, list(det._same), det._k, [[list(e.items()) for e in ch] for ch in det._ctx],
+            det._y_same, list(det._same), det._k,
+            [[list(e.items()) for e in ch] for ch in det._ctx],
             [[{k: list(v) for k, v in h.items()} for h in ch] for ch in det._hyp])
 
 
@@ -78,7 +79,8 @@ class _Tandem:
     same readings and commands (the compiled one's reactions drive the loop) and records both."""
 
     def __init__(self, circuit, params, thresholds):
-        self.det = {b: FaultDetector(circuit, params, thresholds, backend=b) for b in ("numba", "python")}
+        self.det = {b: FaultDetector(circuit, params, thresholds, backend=b)
+                    for b in ("numba", "python")}
         self.gen = {b: ResidualGenerator(circuit, params, backend=b) for b in ("numba", "python")}
         self.rows = {b: [] for b in self.det}
         self.r = {b: [] for b in self.det}

@@ -50,7 +50,8 @@ TABLE = MODE_TABLE
 # arrays the Python classes own; the offsets below name their slots.
 
 # generator configuration, int64 array ``C``
-C_D, C_EXTRA, C_CODE, C_H, C_NPUMP, C_NA, C_NB, C_DEL, C_AMAX, C_BMAX = 0, 1, 2, 3, 4, 5, 7, 9, 11, 12
+C_D, C_EXTRA, C_CODE, C_H, C_NPUMP = 0, 1, 2, 3, 4
+C_NA, C_NB, C_DEL, C_AMAX, C_BMAX = 5, 7, 9, 11, 12   # per pump: len(a), len(b), delay
 C_SIZE = 13
 # generator configuration, float64 array ``P`` (ARX coefficients from P_ARX: a[p] then b[p])
 P_TS, P_LAG, P_GAIN, P_YMIN, P_YMAX, P_TWO, P_ARX = 0, 1, 2, 3, 4, 5, 6
@@ -81,7 +82,8 @@ DF_SIZE = 219
 # detector state, int64 ``DI``: evidence contexts in insertion order, hypotheses present, ...
 DI_EVN, DI_EVORD, DI_HYPSET, DI_SINCE, DI_YSAME, DI_SAME, DI_QUIET, DI_K, DI_DEG = (
     0, 12, 72, 132, 144, 145, 151, 152, 153)
-DI_EMIT, DI_DEGR, DI_LIVE = 159, 177, 195   # emit, degrade: [test 3][channel 6] (missing, flat, spike)
+# would an alarm be new, would it degrade: [test 3 (missing, flat, spike)][channel 6]; live channels
+DI_EMIT, DI_DEGR, DI_LIVE = 159, 177, 195
 DI_SIZE = 201
 # events, float64 ``EV`` [n][E_SIZE]
 E_TEST, E_CH, E_S, E_STAT, E_CTX, E_LOW, E_OTHER, E_FROZEN, E_FRAC, E_SIZE = range(10)
