@@ -21,7 +21,10 @@
 
 Each fault is reported once (kind, target). The detector never reads a
 clock and holds no I/O; its cost per sample is measured by
-``benchmarks/bench_diagnosis.py``.
+``benchmarks/bench_diagnosis.py``. Steps 1 and 2 are one compiled call per
+sample (:func:`pneumpc.diagnosis._kernel.detector_step`); steps 3 and 4 run
+in Python when a test fires. ``backend="python"`` gives the Python
+implementation, the oracle the compiled one equals bit for bit (D-DG10).
 """
 
 from __future__ import annotations

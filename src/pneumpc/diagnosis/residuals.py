@@ -37,6 +37,12 @@ Details that make them usable on a rig:
 The generator also keeps the model's **estimate** of each pressure
 (integrated from the last trusted reading with the model rates), which a
 "degrade" reaction substitutes for a failed pressure sensor.
+
+**Compiled.** The per-sample work is one call of
+:func:`pneumpc.diagnosis._kernel.generator_step` over state arrays the
+object owns (issue 19: the detector's cost); ``backend="python"`` gives the
+Python implementation it was ported from, which stays as the oracle: the two
+are bit-identical (tests/diagnosis/test_compiled.py, D-DG10).
 """
 
 from __future__ import annotations
