@@ -71,7 +71,7 @@ def main() -> None:
         tw.reset()
         loop.start()
         pending, pre, err = None, 0, []
-        track: dict[str, list] = {"t": [], "mode": [], "pump": [], "y": []}
+        track: dict[str, list] = {"t": [], "mode": [], "pump": [], "y": [], "pa": [], "pb": []}
         while not loop.done:
             if pending is not None:
                 tw.write(pending)
@@ -81,7 +81,8 @@ def main() -> None:
             if cmd.phase == "track":
                 y_true = tw.truth()["y"]
                 err.append(abs(cmd.yd - y_true))
-                for key, v in (("t", cmd.k * Ts), ("mode", cmd.mode), ("pump", cmd.pump_on), ("y", y_true)):
+                for key, v in (("t", cmd.k * Ts), ("mode", cmd.mode), ("pump", cmd.pump_on), ("y", y_true),
+                               ("pa", m.pa), ("pb", m.pb)):
                     track[key].append(v)
             else:
                 pre += 1
@@ -93,7 +94,8 @@ def main() -> None:
         sc = score_detection(f.target, alarms, onset, onset + f.duration_s)
         # when it could first show (its component asked to act, the carriage moving; D-DG5)
         obs = observable_from(f, c, np.array(track["t"]), np.array(track["mode"]), np.array(track["pump"]),
-                              np.array(track["y"]), onset, onset + f.duration_s)
+                              np.array(track["y"]), onset, onset + f.duration_s, np.array(track["pa"]),
+                              np.array(track["pb"]), cfg.params.gas.P_atm)
         after = None if obs is None or sc["detection_ms"] is None else sc["detection_ms"] - obs * 1e3
         rows.append({"fault": f.spec, "kind": f.kind, "target": f.target, **sc,
                      "observable_ms": None if obs is None else obs * 1e3, "latent": obs is None,

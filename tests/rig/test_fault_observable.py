@@ -50,7 +50,13 @@ def test_dpc_charge_valve_stuck_open_shows_while_its_pump_spins_down():
     assert _obs("stuck-open:CV2:1:1.5", "DPC", m) is None
     # VC: the tank is behind a charge valve, an exhaust valve vents: at once
     assert _obs("stuck-open:CV1:1:1.5", "VC", m) == 0.0
-    assert _obs("stuck-open:EV1:1:1.5", "DPC", m) == 0.0
+    assert _obs("stuck-open:EV1:1:1.5", "DPC", m) == 0.0                # pressures not given
+    # given the pressures: an exhaust valve stuck open vents only a chamber above atmosphere
+    f = parse_fault("stuck-open:EV2:1:1.5", "VC")
+    pb = np.where(T < 1.3, 101325.0 + 1000.0, 101325.0 + 50_000.0)
+    ones = np.zeros(T.size)
+    assert observable_from(f, "VC", T, m, ones, ones, 1.0, 2.5, pb, pb) == pytest.approx(0.3)
+    assert observable_from(f, "VC", T, m, ones, ones, 1.0, 2.5, pb, np.full(T.size, 101325.0)) is None
 
 
 def test_a_frozen_position_shows_when_the_carriage_moves():

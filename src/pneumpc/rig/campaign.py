@@ -165,8 +165,8 @@ def _entry(fault: Fault | None, run: Any, server: Any, base: dict[str, Any] | No
     e["false_alarms"] = sc["false_alarms"] if fault is not None else len(alarms)
     # when the fault could first show (its component asked to act; D-DG5), and the detector's
     # delay counted from there; detection_ms (SPEC 20) still counts from the onset
-    obs = (observable_from(fault, circuit, t, modes, d["pump_on"], d["y_true_m"], a, b)
-           if fault is not None else None)
+    obs = (observable_from(fault, circuit, t, modes, d["pump_on"], d["y_true_m"], a, b,
+                           d["pa_Pa"], d["pb_Pa"]) if fault is not None else None)
     e["observable_ms"] = None if obs is None else round(obs * 1e3, 3)
     e["latent"] = bool(fault is not None and not link and obs is None)
     e["detection_after_observable_ms"] = (

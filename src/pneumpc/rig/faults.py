@@ -201,20 +201,24 @@ def apply_sensor_faults(meas: Any, t: float, faults: "tuple[Fault, ...]", held: 
 _OPEN_MODE = {"CV1": 2, "CV2": 3, "EV1": 4, "EV2": 5}
 #: carriage travel from which a frozen position reading contradicts the model [m]
 MOVED_M = 1e-4
+#: a chamber this far above atmosphere vents through an exhaust valve stuck open [Pa]
+VENT_PA = 5000.0
 #: a DPC pump still turns this long after its valve closes (motor spin-down, SPEC 2.6) [s]
 SPIN_DOWN_S = 0.2
 
 
 def observable_from(fault: Fault, circuit: str, t_s: np.ndarray, mode: np.ndarray,
                     pump_on: np.ndarray, y_true_m: np.ndarray, onset_s: float,
-                    end_s: float) -> float | None:
+                    end_s: float, pa_Pa: np.ndarray | None = None, pb_Pa: np.ndarray | None = None,
+                    p_atm_Pa: float = 101325.0) -> float | None:
     """When, inside its window, a fault can first show in any residual (issue 19, D-DG5).
 
     A charge or exhaust valve stuck closed shows when it is asked to open, a failed pump when it
     is asked to run (DPC: pump A with M2, B with M3; VC: the pump switch), a frozen position
     reading when the carriage moves (by :data:`MOVED_M`), a DPC charge valve stuck open while its
-    pump still turns after the valve was to close (within :data:`SPIN_DOWN_S`); a valve stuck
-    open otherwise, a leak and the other sensor faults act at once. This is the time from which the detector's delay can fairly be
+    pump still turns after the valve was to close (within :data:`SPIN_DOWN_S`), an exhaust valve
+    stuck open while its chamber is above atmosphere by :data:`VENT_PA` (given the pressures); a
+    VC charge valve stuck open, a leak and the other sensor faults act at once. This is the time from which the detector's delay can fairly be
     counted; SPEC 20's 300 ms still counts from the onset (``detection_ms``).
 
     Parameters
@@ -224,6 +228,10 @@ def observable_from(fault: Fault, circuit: str, t_s: np.ndarray, mode: np.ndarra
     circuit : {"DPC", "VC"}
     t_s, mode, pump_on, y_true_m : numpy.ndarray
         The run's tracking clock [s], commanded modes 1..5, VC pump switch, true position [m].
+    pa_Pa, pb_Pa : numpy.ndarray, optional
+        Chamber pressure readings [Pa] (without them an exhaust valve stuck open counts at once).
+    p_atm_Pa : float
+        Atmospheric pressure [Pa].
     onset_s, end_s : float
         The fault's window on that clock [s].
 
@@ -252,6 +260,10 @@ def observable_from(fault: Fault, circuit: str, t_s: np.ndarray, mode: np.ndarra
         k = max(int(round(SPIN_DOWN_S / max(float(t[1] - t[0]), 1e-9))), 1) if t.size > 1 else 1
         recent = np.convolve(opened, np.ones(k), mode="full")[:t.size] - opened > 0
         use = (m != _OPEN_MODE[fault.target]) & recent
+    elif fault.kind == "stuck-open" and fault.target in ("EV1", "EV2") and (
+            (pa_Pa if fault.target == "EV1" else pb_Pa) is not None):
+        p = np.asarray(pa_Pa if fault.target == "EV1" else pb_Pa, dtype=float)
+        use = p > p_atm_Pa + VENT_PA
     elif fault.kind == "stuck" and fault.target == "y":
         y = np.asarray(y_true_m, dtype=float)
         i0 = np.flatnonzero(win)
