@@ -75,26 +75,7 @@ CHAMBER_MODES = {"pa": (1, 3), "pb": (2, 4)}
 class _PythonResidualGenerator:
     """The Python reference of :class:`ResidualGenerator` (``backend="python"``): the oracle the
     compiled generator is tested against, bit for bit (tests/diagnosis/test_compiled.py, D-DG10).
-    Same parameters and attributes.
-
-    Parameters
-    ----------
-    circuit : str
-        "DPC" or "VC".
-    params : SystemParams
-        The controller's model of the rig (``cfg.params``).
-    d : int, optional
-        Actuation delay the controller assumes [samples] (``timing.delay``).
-    extra_delay : int
-        Further samples of latency tolerated (default 2: the commands issued
-        ``d .. d + extra_delay`` samples before are all candidates).
-    stick_velocity : float
-        Breakaway friction rule's stick velocity [m/s] (the plant's rule).
-    speed_gain : float
-        Motor-speed observer gain [-]: each observer's estimate moves this far
-        towards the reading per sample (1: the one-step ARX; smaller: a motor
-        that does not follow its input, a failed pump, shows as a growing
-        residual instead of one ARX step's worth).
+    Same parameters and attributes as :class:`ResidualGenerator` (without ``backend``).
     """
 
     def __init__(self, circuit: str, params: Any, *, d: int | None = None, extra_delay: int = 2,
