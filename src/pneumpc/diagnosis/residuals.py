@@ -72,6 +72,23 @@ _IDX = {c: i for i, c in enumerate(CHANNELS)}
 CHAMBER_MODES = {"pa": (1, 3), "pb": (2, 4)}
 
 
+def _model_setup(gen: Any, circuit: str, params: Any, d: int | None, extra_delay: int,
+                 stick_velocity: float, speed_gain: float) -> None:
+    """The model constants both generators hold (circuit, delays, model array, filter lag, ARX)."""
+    gen.circuit = circuit
+    gen.code = L.VC if circuit == "VC" else L.DPC
+    gen.params = params
+    gen.d = int(params.timing.delay if d is None else d)
+    gen.extra = int(extra_delay)
+    gen.speed_gain = float(speed_gain)
+    gen.Ts = float(params.timing.Ts)
+    gen.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
+    tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
+    gen.lag = math.exp(-gen.Ts / tau)
+    gen.arx = [(np.asarray(q.arx.a, float), np.asarray(q.arx.b, float), int(q.arx.delay),
+                float(q.speed_setpoint_rpm)) for q in (params.pumps.A, params.pumps.B)]
+
+
 class _PythonResidualGenerator:
     """The Python reference of :class:`ResidualGenerator` (``backend="python"``): the oracle the
     compiled generator is tested against, bit for bit (tests/diagnosis/test_compiled.py, D-DG10).
@@ -80,22 +97,9 @@ class _PythonResidualGenerator:
 
     def __init__(self, circuit: str, params: Any, *, d: int | None = None, extra_delay: int = 2,
                  stick_velocity: float = 1e-3, speed_gain: float = 0.02) -> None:
-        self.circuit = circuit
-        self.code = L.VC if circuit == "VC" else L.DPC
-        self.params = params
-        self.d = int(params.timing.delay if d is None else d)
-        self.extra = int(extra_delay)
-        self.speed_gain = float(speed_gain)
-        self.Ts = float(params.timing.Ts)
-        self.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
-        tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
-        self.lag = math.exp(-self.Ts / tau)
+        _model_setup(self, circuit, params, d, extra_delay, stick_velocity, speed_gain)
         g = params.geometry
         self.estimator = VelocityEstimator(self.Ts, g.y_min, g.y_max, zero_into_stops=True)
-        self.arx = []
-        for q in (params.pumps.A, params.pumps.B):
-            self.arx.append((np.asarray(q.arx.a, float), np.asarray(q.arx.b, float),
-                             int(q.arx.delay), float(q.speed_setpoint_rpm)))
         self._hist = 8 + self.d + self.extra + max(len(a[1]) + a[2] for a in self.arx)
         self._rates = np.zeros((5, 2, 3))
         self.reset()
@@ -379,24 +383,12 @@ class ResidualGenerator:
                  stick_velocity: float = 1e-3, speed_gain: float = 0.02,
                  backend: str = "numba") -> None:
         self.backend = "numba"
-        self.circuit = circuit
-        self.code = L.VC if circuit == "VC" else L.DPC
-        self.params = params
-        self.d = int(params.timing.delay if d is None else d)
-        self.extra = int(extra_delay)
-        self.speed_gain = float(speed_gain)
-        self.Ts = float(params.timing.Ts)
-        self.mp = L.model_array(params, friction_rule="breakaway", stick_velocity=stick_velocity)
-        tau = 1.0 / (2.0 * math.pi * params.timing.pressure_filter_hz)
-        self.lag = math.exp(-self.Ts / tau)
+        _model_setup(self, circuit, params, d, extra_delay, stick_velocity, speed_gain)
         g = params.geometry
-        self.arx = []
-        for q in (params.pumps.A, params.pumps.B):
-            self.arx.append((np.asarray(q.arx.a, float), np.asarray(q.arx.b, float),
-                             int(q.arx.delay), float(q.speed_setpoint_rpm)))
-            if len(self.arx[-1][0]) > 4:
+        for _a, _b, _delay, _n in self.arx:
+            if len(_a) > 4:
                 raise PneumpcConfigError(
-                    f"pump ARX order len(a) = {len(self.arx[-1][0])}: the residual generator's "
+                    f"pump ARX order len(a) = {len(_a)}: the residual generator's "
                     f"speed observers keep 4 past speeds; use an ARX model with at most 4 a-terms")
         if self.d < 0 or self.extra < 0:
             raise PneumpcConfigError(
