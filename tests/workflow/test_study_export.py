@@ -56,6 +56,35 @@ def test_tune_best_row_exported_and_rerun_gives_its_metrics(tune_dir, tmp_path):
     assert m["rmse_mm"] == best["rmse_mm"]
 
 
+def test_a_row_recorded_by_other_source_is_refused_naming_the_record(tune_dir, tmp_path):
+    """The fingerprint check says which record disagrees (the table or the run's metrics.json)
+    and both values, so the two printed fingerprints are never the same string."""
+    import shutil
+
+    from pneumpc.errors import PneumpcInputError
+    from pneumpc.studies.export import export_row
+
+    d = tmp_path / "tune"
+    shutil.copytree(tune_dir, d)
+    table = pd.read_parquet(d / "trials.parquet")
+    run = d / table.iloc[0]["run_dir"] / "metrics.json"
+    m = json.loads(run.read_text())
+    true_fp = m["fingerprint"]
+    m["fingerprint"] = "0123456789abcdef"
+    run.write_text(json.dumps(m))
+    with pytest.raises(PneumpcInputError) as e:
+        export_row(d, tmp_path / "x.toml", trial=int(table.iloc[0]["trial"]))
+    msg = str(e.value)
+    assert f"fingerprint {true_fp}, not the 0123456789abcdef recorded in" in msg and "metrics.json" in msg
+    m["fingerprint"] = true_fp
+    run.write_text(json.dumps(m))
+    table.loc[0, "fingerprint"] = "fedcba9876543210"
+    table.to_parquet(d / "trials.parquet")
+    with pytest.raises(PneumpcInputError, match="not the fedcba9876543210 recorded in the tune's table"):
+        export_row(d, tmp_path / "x.toml", trial=int(table.iloc[0]["trial"]))
+    assert not (tmp_path / "x.toml").exists()
+
+
 def test_study_trial_exported_and_rerun_gives_its_metrics(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text('experiment = "VTest6"\n[set]\nn_patterns = 0\n"controller.Nm" = 2\n'

@@ -145,11 +145,13 @@ def export_row(study_dir: str | Path, out: str | Path, *, trial: int | None = No
                                 "metrics.json; re-run the study to rebuild it")
     cfg = config_from_dict(m["config"])
     fp = config_fingerprint(cfg)
-    if fp != row.get("fingerprint") or fp != m.get("fingerprint"):
-        raise PneumpcInputError(
-            f"trial {n}: its configuration rebuilds to fingerprint {fp}, not the recorded "
-            f"{row.get('fingerprint')} (the {kind} was made by another pneumpc version or source); "
-            "re-run the study with this pneumpc, then export")
+    for where, recorded in ((f"the {kind}'s table", row.get("fingerprint")),
+                            (f"{run_dir / 'metrics.json'}", m.get("fingerprint"))):
+        if fp != recorded:
+            raise PneumpcInputError(
+                f"trial {n}: its configuration rebuilds to fingerprint {fp}, not the {recorded} "
+                f"recorded in {where} (the {kind} was made by another pneumpc version or source); "
+                "re-run the study with this pneumpc, then export")
     p = Path(out)
     if p.suffix.lower() != ".toml":
         raise PneumpcInputError(f"--out {str(p)!r} must be a .toml file")
