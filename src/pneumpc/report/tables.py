@@ -10,7 +10,9 @@ from typing import Any, Sequence
 
 import pandas as pd
 
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.experiments.metrics import MetricRules, compute_metrics, energy_saving
+from pneumpc.experiments.profile import load_profile
 from pneumpc.experiments.registry import LONG_PAIRS
 from pneumpc.params import field_info, params_from_dict
 from pneumpc.plant.options import PlantOptions
@@ -140,18 +142,29 @@ def stall_lines(runs: dict[str, dict], names: Sequence[str]) -> list[str]:
 
 
 def truncated_metrics(run: dict, cycles: int) -> dict[str, Any] | None:
-    """Metrics of a long run over its first ``cycles`` working cycles."""
+    """Metrics of a long run over its first ``cycles`` working cycles.
+
+    A run of a trajectory file (``metrics.json`` ``trajectory``, SPEC 17.1) is scored on that
+    file's dwells and cycles, read again and checked against the recorded hash; None when the
+    time series, or that file as it was, is no longer there.
+    """
     m = run["metrics"]
     ts = run["dir"] / "timeseries.parquet"
     if not ts.exists():
         return None
+    profile = None
+    if m.get("trajectory"):
+        try:
+            profile = load_profile(m["trajectory"]["file"], m["trajectory"].get("sha256") or None)
+        except (PneumpcConfigError, PneumpcInputError, OSError, KeyError):
+            return None
     df = pd.read_parquet(ts)
     rules = MetricRules(**m.get("metric_rules", {}))
     return compute_metrics(
         df, experiment=m["experiment"], circuit=m["circuit"], n_patterns=int(m["n_patterns"]),
         init_time_s=float(m.get("init_time_s") or 0.0), init_energy_J=float(m.get("init_energy_J") or 0.0),
         init_in_totals=bool(m.get("init_in_totals")), upto_cycles=cycles, rules=rules,
-        idle_s=float((m.get("config") or {}).get("idle_s", 0.0) or 0.0),
+        idle_s=float((m.get("config") or {}).get("idle_s", 0.0) or 0.0), profile=profile,
     )
 
 
