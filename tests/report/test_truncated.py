@@ -24,13 +24,12 @@ def test_a_trajectory_run_is_truncated_on_its_own_cycles(tmp_path):
     for k in ("rmse_mm", "mae_mm", "msse_mm", "mos_mm", "energy_J", "sse_mm"):
         assert whole[k] == m[k], k
     one = truncated_metrics(run, 1)
-    first = one["trajectory"]["moves"]                              # the file's, first cycle
-    assert [x["start_s"] for x in first] == [x["start_s"] for x in moves[:2]]
-    # the cycle's last dwell ends with the cycle (in the whole run it runs on into the next
-    # cycle's leading hold)
-    assert first[0] == moves[0] and first[1]["dwell_end_s"] < moves[1]["dwell_end_s"]
-    assert len(one["sse_mm"]) == 2 and one["sse_mm"][0] == m["sse_mm"][0]
-    assert abs(one["sse_mm"][1] - m["sse_mm"][1]) < 0.5
+    # the file's moves whose dwell ends in the first cycle: the return to the pick station dwells
+    # on into the next repetition's opening hold, so it goes with the second cycle (as
+    # tests/experiments/test_profile.py has it for compute_metrics)
+    assert moves[1]["dwell_end_s"] > one["trajectory"]["cycle_period_s"]
+    assert one["trajectory"]["moves"] == moves[:1]
+    assert one["sse_mm"] == m["sse_mm"][:1]
     assert len(one["energy_by_cycle_J"]) == 1
     # the file changed since the run: not scored on what it says now
     traj.write_text(traj.read_text().replace("repeat = 3", "repeat = 2"))

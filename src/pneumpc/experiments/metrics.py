@@ -44,7 +44,7 @@ Rules in one place (defaults in brackets):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -627,11 +627,10 @@ def compute_metrics(
     mode = _col(data, "mode").astype(int)
     Ts = _nominal_Ts(t) if Ts is None else float(Ts)
     mv = moves(n_cycles, idle_s) if profile is None else profile.moves()  # SSE: windows in the record
-    if profile is not None and upto_cycles is not None and n_cycles > 0:
-        # the moves that start inside the first n_cycles, their dwells ended with the last of them
-        # (a file's last dwell of a cycle runs on into the next cycle's leading hold)
-        mv = [replace(m, dwell_end_s=min(m.dwell_end_s, ends[-1]))
-              for m in mv if m.start_s < ends[-1] - _EPS_T]
+    if profile is not None and upto_cycles is not None:
+        # the moves whose dwell ends inside the first n_cycles: the ones SSE can score there (a
+        # dwell that runs on into the next repetition's opening hold goes with the next cycle)
+        mv = [m for m in mv if n_cycles > 0 and m.dwell_end_s <= ends[-1] + _EPS_T]
     sse = sse_analysis(t, y, yd, mode, mv, rules)
     os_ = overshoots_mm(t, y, mv, sse, rules.os_unsettled)
     values = [s.value_mm for s in sse]
