@@ -216,8 +216,12 @@ def test_bounds(dpc_log, tmp_path):
                   "--bounds", "params.geometry.M=1", "--out", str(tmp_path / "o")]) == 2
 
 
+@pytest.mark.serial  # the rig loop keeps real-time deadlines (tests/conftest.py)
 def test_rig_run_log(tmp_path):
-    """A `pneumpc rig run --io sim` log (the rig loop's columns on top of COLUMNS) calibrates too."""
+    """A `pneumpc rig run --io sim` log (the rig loop's columns on top of COLUMNS) calibrates too.
+
+    Serial: the loop paces itself in real time, and beside the other worker it overran 3 of 201
+    deadlines once (fresh clone, 2026-12-17 19:28 UTC), which moved the fitted M 5.2 % off."""
     import subprocess
     import sys
 
