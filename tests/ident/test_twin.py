@@ -220,8 +220,8 @@ def test_bounds(dpc_log, tmp_path):
 def test_rig_run_log(tmp_path):
     """A `pneumpc rig run --io sim` log (the rig loop's columns on top of COLUMNS) calibrates too.
 
-    Serial: the loop paces itself in real time, and beside the other worker it overran 3 of 201
-    deadlines once (fresh clone, 2026-12-17 19:28 UTC), which moved the fitted M 5.2 % off."""
+    Serial: the loop paces itself in real time. (Its 5 % miss of 2026-12-17 is not timing: the
+    same M to 16 digits in the serial part and beside the other worker; see the xfail below.)"""
     import subprocess
     import sys
 
