@@ -115,12 +115,14 @@ def one_run(folder: Path) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                    help="Keep each run's folder (log, metrics) in DIR/runN instead of a temporary one.")
     a = ap.parse_args(argv)
     out: dict[str, Any] = {"benchmark": "modbus latency per switch and identify twin", "experiment": EXPERIMENT,
                            "cpu_count": os.cpu_count(), "loadavg_before": os.getloadavg(), "runs": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.runs):
-            r = one_run(Path(tmp) / f"run{i}")
+            r = one_run((a.keep or Path(tmp)) / f"run{i}")
             out["runs"].append(r)
             print(f"run {i}: latency {r['latency_mix']}, max key error {r['fit']['max_rel_error']:.3%} "
                   f"(one latency: {r['fit_one_latency']['max_rel_error']:.3%})", file=sys.stderr)

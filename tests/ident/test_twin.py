@@ -80,7 +80,8 @@ def test_dpc_three_keys_within_5_percent(dpc_log):
         assert r["rms"] < 0.3 * r["rms_start"], ch
     j = fit.to_dict()
     assert set(j["fitted"]) == set(HIDDEN) and set(j["uncertainty"]) == set(HIDDEN)
-    assert set(j["residuals"]) == {"y_m", "pa_Pa", "pb_Pa"}
+    assert set(j["residuals"]) == {"y_m", "v_m_s", "pa_Pa", "pb_Pa"}
+    assert j["position_residual"] == "increment" and not j["residuals"]["y_m"]["fitted"]
 
 
 def test_noisy_log(tmp_path):
@@ -220,8 +221,9 @@ def test_bounds(dpc_log, tmp_path):
 def test_rig_run_log(tmp_path):
     """A `pneumpc rig run --io sim` log (the rig loop's columns on top of COLUMNS) calibrates too.
 
-    Serial: the loop paces itself in real time. (Its 5 % miss of 2026-12-17 is not timing: the
-    same M to 16 digits in the serial part and beside the other worker; see the xfail below.)"""
+    Serial: the loop paces itself in real time. This 2 s log holds a 1 s hold: fitted on the
+    absolute position, the replay stuck 0.3 mm apart there and the fit stopped at M -5 % (cost
+    2.2 against 0.08 at the truth, 2026-12-17); on the increments it recovers every key (D-I15)."""
     import subprocess
     import sys
 
@@ -234,14 +236,46 @@ def test_rig_run_log(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     fit = fit_twin(run / "timeseries.parquet", "DPC", KEYS)
-    off = {k: fit.fitted[k] / t for k, t in HIDDEN.items() if fit.fitted[k] != pytest.approx(t, rel=0.05)}
-    if off:
-        # issue 19: on 2026-12-17 this log fitted M 5-6 % low in every run after 18:37 UTC
-        # (0.784-0.790 of the hidden 0.833 kg; 0.641 on a cold numba cache), with or without the
-        # late commands (D-I14), no alarm, no fallback; it starts with an overrun (the first
-        # reading read twice). Not found yet why the rig loop's log and the replay part there.
-        pytest.xfail(f"issue 19 open: a rig run --io sim log fits off nominal: {off} (ratio to truth)")
     _check_recovered(fit, 0.05)
+    assert fit.latency["value"] == get_experiment("PTest5-Nm5").params.timing.d_hw
+    assert not fit.warnings
+
+
+def test_a_hold_stuck_apart_costs_only_its_motion():
+    """D-I15: the fit compares the position's increments (``v_m_s``). A replay whose piston stuck
+    0.3 mm apart over a hold pays for that hold's first sample only; on the absolute position it
+    pays for every sample of it. The absolute residual stays available."""
+    from pneumpc.ident.twin import _scaled, cost_channels
+
+    Ts = 0.01
+    sc = {"y_m": 1e-3, "v_m_s": 1e-2}
+
+    def costs(hold: int) -> tuple[float, float, np.ndarray]:
+        logged = np.r_[np.linspace(0.0, 0.03, 50), np.full(hold, 0.03)]
+        stuck = logged.copy()
+        stuck[50:] += 3e-4                   # the replay stuck 0.3 mm further on
+        log = {"y_m": logged, "Ts": np.array(Ts)}
+        v = _scaled({"y_m": stuck}, log, "v_m_s", sc)
+        y = _scaled({"y_m": stuck}, log, "y_m", sc)
+        return float(np.sum(v ** 2)), float(np.sum(y ** 2)), v
+
+    v1, y1, v = costs(150)
+    v10, y10, _ = costs(1500)
+    assert v[0] == 0.0 and np.count_nonzero(v) == 1 and v[50] == pytest.approx(3e-4 / Ts / 1e-2)
+    assert v10 == pytest.approx(v1) and y10 == pytest.approx(10 * y1)   # a 10 x longer hold
+    assert cost_channels("VC") == ("v_m_s", "pa_Pa", "pb_Pa", "pt_Pa")
+    assert cost_channels("DPC", "absolute") == ("y_m", "pa_Pa", "pb_Pa")
+    with pytest.raises(PneumpcInputError, match="'increment'"):
+        cost_channels("DPC", "velocity")
+
+
+def test_absolute_position_residual_still_fits(dpc_log):
+    """The 0.2 fit (``position="absolute"``, ``--position-residual absolute``) stays runnable and
+    recovers the hidden keys from the 7.5 s log, where no hold misleads it."""
+    fit = fit_twin(dpc_log, "DPC", KEYS, position="absolute")
+    _check_recovered(fit, 0.05)
+    assert fit.position == "absolute" and fit.residuals["y_m"]["fitted"]
+    assert not fit.residuals["v_m_s"]["fitted"]
 
 
 @pytest.mark.slow
@@ -275,23 +309,27 @@ def test_modbus_log_of_a_nominal_rig_gives_the_nominal_keys_and_its_latency(tmp_
     assert 0 <= lat["late_commands"] <= lat["switches"] and lat["switches"] > 20
     off = {k: fit.fitted[k] for k in HIDDEN if fit.fitted[k] != pytest.approx(fit.start[k], rel=0.05)}
     if off or fit.warnings:
-        # issue 19: within 5 % in 6 of 7 runs of this test on 2026-12-17 (and in 21 of 21
-        # benchmark runs, benchmarks/results/modbus-latency-*.json); one fresh-clone run fitted
-        # M 0.68 with a residual cost of 22.8 (0.1-0.2 when it fits) and five late commands
-        # clustered around row 300: a disturbance the late-by-one model does not cover
+        # issue 19: before D-I15 within 5 % in 6 of 7 runs of this test on 2026-12-17 (and in
+        # 21 of 21 benchmark runs); one fresh-clone run fitted M 0.68 with a residual cost of
+        # 22.8 (0.1-0.2 when it fits) and five late commands clustered around row 300, not
+        # reproduced since, so not known to be fixed. After D-I15: 7 of 7 benchmark runs within
+        # 0.4 % (benchmarks/results/modbus-latency-2026-12-17-increments.json); one run of this
+        # test beside a parallel test run, with 42 clock slips of rig_k in 401 rows, fitted
+        # M +7.9 % before the slips were left out of the residuals and within 0.03 % after
         pytest.xfail(f"issue 19 open: keys outside 5 % of nominal {off}, warnings {fit.warnings}, "
                      f"latency {lat}")
 
 
-def _jittered_log(late: np.ndarray) -> pd.DataFrame:
-    """PTest5-Nm5's logged commands played on the nominal rig with ``late`` commands one sample
-    late, with the experiment's sensor noise (what a rig sampling its outputs at its own phase
-    records; the Modbus test's situation without its timing)."""
+def _jittered_log(late: np.ndarray, rig: dict | None = None) -> pd.DataFrame:
+    """PTest5-Nm5's logged commands played on the nominal rig (or the one of ``rig``'s
+    overrides) with ``late`` commands one sample late, with the experiment's sensor noise (what
+    a rig sampling its outputs at its own phase records; the Modbus test's situation without
+    its timing)."""
     from pneumpc.ident.twin import fed_commands
     from pneumpc.plant import make_plant
 
     src = _log("PTest5-Nm5")
-    cfg = get_experiment("PTest5-Nm5")
+    cfg = apply_overrides(get_experiment("PTest5-Nm5"), rig or {})
     plant = make_plant("DPC", cfg.params, cfg.plant)
     plant.reset(seed=11)
     modes, _ = fed_commands(read_log(src, "DPC"), "DPC", late)
@@ -304,8 +342,7 @@ def test_late_commands_are_found_and_the_keys_kept():
     """Oracle for D-I14: a log whose commands act d or d + 1 samples late, by runs of switches
     (the rig's phase drifting), made on the nominal rig. The late commands are found (>= 90 % of
     the switches right) and the keys stay within 5 % of nominal; fitted at one latency
-    (``latency_jitter=False``) the same log leaves a residual many times larger and moves M.
-    (With the rig 30 % off the start as well, the fit is caught in a local minimum: D-I14.)"""
+    (``latency_jitter=False``) the same log leaves a residual many times larger and moves M."""
     from pneumpc.ident.twin import late_commands
 
     src = read_log(_log("PTest5-Nm5"), "DPC")
@@ -332,6 +369,81 @@ def test_late_commands_are_found_and_the_keys_kept():
     assert np.mean(late_commands(read_log(log, "DPC"), cfg, "DPC")[switch] == late[switch]) >= 0.95
     hidden = apply_overrides(cfg, HIDDEN)
     assert not late_commands(src, hidden, "DPC").any()
+
+
+@pytest.mark.slow
+def test_late_commands_on_a_rig_far_from_the_start():
+    """D-I14's limit, lifted by D-I15: the jittered log of the last test made on the hidden rig
+    (M +30 %, friction +20 %, V_a0 x1.6). Fitted on the absolute position it ended in a local
+    minimum (M -7.7 %); on the increments every key is within 5 % and the late commands are
+    found, from the defaults."""
+    src = read_log(_log("PTest5-Nm5"), "DPC")
+    n = src["t_s"].size
+    switch = np.r_[False, src["mode"][1:] != src["mode"][:-1]]
+    late = switch & ((np.arange(n) // 150) % 2 == 1)
+    fit = fit_twin(_jittered_log(late, HIDDEN), "DPC", KEYS)
+    _check_recovered(fit, 0.05)
+    found = np.zeros(n, dtype=bool)
+    found[fit.latency["late_rows"]] = True
+    assert fit.latency["value"] == 1
+    assert np.mean(found[switch] == late[switch]) >= 0.9, (found[switch].sum(), late.sum())
+    assert not fit.warnings, fit.warnings
+
+
+def test_overrun_rows_are_replayed_as_outputs_off():
+    """A `rig run` log's overrun row holds the discarded decision in ``mode``; the rig had every
+    output off for that sample (SPEC 13). read_log reads it as M1, so the replay at the truth
+    reproduces such a log; taken at its word, the row's pump command is replayed and it is not."""
+    from pneumpc.plant import make_plant
+
+    quiet = _log("PTest5-Nm5", NOISE_OFF)
+    cfg = apply_overrides(get_experiment("PTest1"), HIDDEN)
+    moving = np.flatnonzero(quiet["mode"].to_numpy() == 2)          # pump A on
+    over = moving[[3, len(moving) // 2]]
+    applied = quiet["mode"].to_numpy().copy()
+    applied[over] = 1
+    plant = make_plant("DPC", cfg.params, cfg.plant.replace(noise_y=0.0, noise_p=0.0, noise_n=0.0))
+    rows = [plant.reset(y=0.0, pa=float(quiet.pa_Pa[0]), pb=float(quiet.pb_Pa[0]))]
+    truth = [plant.true_state()["y"]]
+    for m in applied[:-1]:
+        rows.append(plant.step(int(m)))
+        truth.append(plant.true_state()["y"])
+    flags = np.zeros(len(rows), dtype=int)
+    flags[over] = 1
+    df = pd.DataFrame({"t_s": quiet.t_s, "y_m": truth, "pa_Pa": [r.pa for r in rows],
+                       "pb_Pa": [r.pb for r in rows], "mode": quiet["mode"], "overrun": flags})
+    log = read_log(df, "DPC")
+    assert list(log["overrun_rows"]) == list(over) and np.all(log["mode"][over] == 1)
+    rep = replay(log, cfg, "DPC")
+    np.testing.assert_allclose(rep["pa_Pa"], df.pa_Pa, atol=1e-6)
+    np.testing.assert_allclose(rep["y_m"], df.y_m, atol=1e-12)
+    taken = replay(read_log(df.drop(columns="overrun"), "DPC"), cfg, "DPC")
+    assert np.max(np.abs(taken["pa_Pa"] - df.pa_Pa)) > 100.0
+
+
+def test_clock_slips_of_a_rig_log_are_not_compared(dpc_log):
+    """A rig read on the other side of its own tick (a loaded machine, Modbus): the row holds the
+    previous sample's reading and the rig's counter ``rig_k`` repeats, the next row catches up.
+    read_log marks those rows and the next as not compared; the fit then recovers the hidden
+    keys, and fitted as if every row were its own sample it does far worse (D-I15)."""
+    df = dpc_log[["t_s", "y_m", "pa_Pa", "pb_Pa", "mode"]].copy()
+    moving = np.flatnonzero(np.abs(np.diff(df.y_m.to_numpy(), prepend=0.0)) > 2e-4)
+    stale = moving[::max(1, moving.size // 30)][:30]
+    stale = stale[stale > 0]
+    for c in ("y_m", "pa_Pa", "pb_Pa"):
+        df.loc[stale, c] = df[c].to_numpy()[stale - 1]
+    rig_k = np.arange(len(df)) + 1000
+    rig_k[stale] -= 1                        # the same tick read twice; the next row is on time
+    df["rig_k"] = rig_k
+    log = read_log(df, "DPC")
+    assert sorted(log["slip_rows"]) == sorted(set(stale) | set(stale + 1))
+    assert np.all(log["compare"][stale] == 0) and np.all(log["compare"][stale + 1] == 0)
+    fit = fit_twin(df, "DPC", KEYS)
+    _check_recovered(fit, 0.05)
+    j = fit.to_dict()
+    assert j["rows_not_compared"] >= stale.size and not fit.warnings
+    blind = fit_twin(df.drop(columns="rig_k"), "DPC", KEYS, latency="config", latency_jitter=False)
+    assert blind.cost > 10 * fit.cost
 
 
 def test_fed_commands_drop_a_late_command_followed_by_one_on_time():

@@ -261,9 +261,14 @@ def _pairs(items: tuple[str, ...], opt: str) -> dict[str, str]:
 @click.option("--precharge-s", type=float, default=None,
               help="VC: the logged run's tank pre-charge duration [s] (default: init_time_s of the "
                    "metrics.json next to LOG, else until the replayed tank reads 200 kPa).")
+@click.option("--position-residual", "position", default="increment", show_default=True,
+              type=click.Choice(["increment", "absolute"]),
+              help="Fit the position's increments per sample (v_m_s; a hold that stuck a little "
+                   "apart is not paid for all its length) or the absolute position (y_m).")
 def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Path | None,
              sets: tuple[str, ...], bounds: tuple[str, ...], max_nfev: int | None,
-             latency: str, latency_jitter: bool | None, precharge_s: float | None) -> None:
+             latency: str, latency_jitter: bool | None, precharge_s: float | None,
+             position: str) -> None:
     """Calibrate the twin to a closed-loop log (SPEC 15).
 
     LOG is the timeseries.parquet of `pneumpc run` / `pneumpc rig run` or a CSV with the
@@ -288,14 +293,20 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
             raise PneumpcInputError(f"--bounds {key}={text!r} must be LO:HI, two numbers, e.g. 0.5:5")
     fit = fit_twin(log, circuit.upper(), fit_keys, config=config_file, overrides=_pairs(sets, "--set"),
                    bounds=bnd, max_nfev=max_nfev, precharge_s=precharge_s,
-                   latency=_latency(latency), latency_jitter=latency_jitter)
+                   latency=_latency(latency), latency_jitter=latency_jitter, position=position)
     for k in fit.keys:
         click.echo(f"{k} = {fit.fitted[k]:.6g} +- {fit.std[k]:.2g} (start {fit.start[k]:.6g})")
     click.echo("residual RMS: " + ", ".join(
-        f"{ch} {r['rms_start']:.3g} -> {r['rms']:.3g} {r['unit']}" for ch, r in fit.residuals.items())
+        f"{ch} {r['rms_start']:.3g} -> {r['rms']:.3g} {r['unit']}" + ("" if r["fitted"] else " (not fitted)")
+        for ch, r in fit.residuals.items())
         + f"; {fit.replays} replays, {fit.elapsed_s:.1f} s")
     if fit.circuit == "VC":
         click.echo(f"pre-charge: {fit.precharge['source']}")
+    j = fit.to_dict()
+    if j["clock_slip_rows"] or j["overrun_rows_read_as_M1"]:
+        click.echo(f"rig log: {len(j['clock_slip_rows'])} clock slip(s) of rig_k ({j['rows_not_compared']} "
+                   f"rows not compared), {len(j['overrun_rows_read_as_M1'])} overrun row(s) replayed "
+                   f"as M1")
     lat = fit.latency
     if lat:
         click.echo(f"latency: command to effect {lat['delay_samples']} samples ({lat['delay_ms']:g} ms): "

@@ -15,11 +15,23 @@ to the logged measurements with :func:`scipy.optimize.least_squares`.
 
 Residuals, per sample and channel, are ``(replayed - logged) / scale``:
 
-* ``y_m``   -- the replay's true position against the logged (encoder)
-  position; scale 1 mm. Comparing the unquantised replay keeps the cost
-  smooth in the keys; the encoder's +-1.6 um quantisation is far below the scale;
+* ``v_m_s`` -- the position's increment per sample over ``Ts`` (the
+  replay's true position against the logged encoder reading); scale
+  10 mm/s (:data:`POSITION_RESIDUAL` ``"increment"``, the default). The
+  replay is open loop: with stiction, a hold sticks where the last small
+  motion left it, and a replay a little off sticks a few tenths of a
+  millimetre apart for the whole hold. Compared on the absolute position
+  that offset dominates the cost and jumps as the keys move (a 2 s
+  ``rig run`` log of a hidden rig: a fit stuck at M -5 %, cost 2.2 against
+  0.08 at the truth, 2026-12-17, D-I15); the increments compare the
+  motions and leave where each hold stuck aside;
+* ``y_m`` -- with ``position="absolute"``: the absolute position instead;
+  scale 1 mm. The unquantised replay against the encoder; its +-1.6 um
+  quantisation is far below either scale;
 * ``pa_Pa``, ``pb_Pa`` (and ``pt_Pa`` for VC) -- the replay's RC-filtered
   pressure readings against the logged ones; scale 10 kPa.
+
+The report (``residuals``) holds both position channels whichever is fitted.
 
 The replay runs without measurement noise (the fit is to the expected
 reading). The fitted keys start at their default values (the registry
@@ -48,10 +60,14 @@ from pneumpc.ident._data import as_frame, columns, sample_period
 from pneumpc.loop import ControlLoop, HoldController
 
 __all__ = ["TwinFit", "fit_twin", "read_log", "replay", "DEFAULT_BOUNDS", "DEFAULT_SCALES",
-           "twin_channels", "log_columns"]
+           "POSITION_RESIDUAL", "twin_channels", "cost_channels", "log_columns"]
 
-#: residual scale of each channel [m or Pa]
-DEFAULT_SCALES: dict[str, float] = {"y_m": 1e-3, "pa_Pa": 1e4, "pb_Pa": 1e4, "pt_Pa": 1e4}
+#: residual scale of each channel [m, m/s or Pa]
+DEFAULT_SCALES: dict[str, float] = {"y_m": 1e-3, "v_m_s": 1e-2, "pa_Pa": 1e4, "pb_Pa": 1e4,
+                                    "pt_Pa": 1e4}
+#: how the position enters the fit by default: "increment" (``v_m_s``) or "absolute" (``y_m``)
+POSITION_RESIDUAL = "increment"
+_UNITS = {"y_m": "m", "v_m_s": "m/s"}
 #: physically plausible ranges of common keys (SI); other keys: a decade either side of the default
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "params.geometry.M": (0.1, 20.0),
@@ -72,8 +88,31 @@ _NOISE_OFF = {"noise_y": 0.0, "noise_p": 0.0, "noise_n": 0.0}
 
 
 def twin_channels(circuit: str) -> tuple[str, ...]:
-    """Measured channels compared by the fit for ``circuit``."""
+    """Measured channels of ``circuit`` that the replay reproduces (log columns)."""
     return ("y_m", "pa_Pa", "pb_Pa") + (("pt_Pa",) if circuit == "VC" else ())
+
+
+def cost_channels(circuit: str, position: str = POSITION_RESIDUAL) -> tuple[str, ...]:
+    """Channels of the fit's residual: the position as ``v_m_s`` (increments, default) or
+    ``y_m`` (absolute), then the pressures."""
+    if position not in ("increment", "absolute"):
+        raise PneumpcInputError(f"position = {position!r}: use 'increment' (the position's increments "
+                                f"per sample, the default) or 'absolute'")
+    return (("v_m_s",) if position == "increment" else ("y_m",)) + twin_channels(circuit)[1:]
+
+
+def _scaled(rep: Mapping[str, np.ndarray], log: Mapping[str, np.ndarray], ch: str,
+            sc: Mapping[str, float]) -> np.ndarray:
+    """``(replayed - logged) / scale`` per row for channel ``ch``; ``v_m_s`` compares the
+    position's increments over ``Ts`` (row 0: 0, both start at the logged position). Rows
+    with ``log["compare"]`` 0 (clock slips, :func:`read_log`) give 0."""
+    w = log.get("compare")
+    if ch == "v_m_s":
+        e = np.asarray(rep["y_m"]) - np.asarray(log["y_m"])
+        r = np.diff(e, prepend=e[0]) / (float(log["Ts"]) * sc[ch])
+    else:
+        r = (np.asarray(rep[ch]) - np.asarray(log[ch])) / sc[ch]
+    return r if w is None else r * w[: r.size]
 
 
 def log_columns(circuit: str) -> tuple[str, ...]:
@@ -90,6 +129,20 @@ def _circuit(circuit: Any) -> str:
 
 def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
     """The checked columns of a closed-loop log (:func:`log_columns`) and its ``Ts`` [s].
+
+    A ``rig run`` log's ``overrun`` column, where present, marks rows whose decision missed
+    its deadline: the rig loop discarded it and held every output off for that sample
+    (SPEC 13; the row's ``mode`` is the discarded decision), so those rows are read as M1,
+    pump off -- what the rig applied (``overrun_rows`` holds their indices).
+
+    Its ``rig_k`` column (the rig's own sample counter), where present, marks **clock slips**:
+    a row whose counter did not advance by exactly one from the previous row's was read on
+    the other side of a rig tick (the same reading twice, or one tick ahead), or holds no
+    reading (-1). That row and the next are not compared (``compare`` is 0 there, 1 elsewhere;
+    ``slip_rows`` holds the slipped rows): with the position compared on its increments, one
+    stale reading during a motion makes two increments wrong by a whole sample's travel (a
+    Modbus log on a loaded machine, 2026-12-17: 42 slips in 401 rows, M +7.9 %, cost 3284;
+    without those rows M within 0.03 %, D-I15).
 
     Raises
     ------
@@ -117,9 +170,31 @@ def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
             raise PneumpcInputError(
                 f"VC closed-loop log: column 'pump_on' must be 0 or 1; data row {i} has {p[i]!r}")
         cols["pump_on"] = p.astype(np.int64)
+    if "overrun" in frame.columns:
+        over = np.flatnonzero(np.asarray(_numeric(frame["overrun"]), dtype=float) > 0)
+        cols["mode"][over] = 1
+        if c == "VC":
+            cols["pump_on"][over] = 0
+        cols["overrun_rows"] = over
+    n = cols["t_s"].size
+    cols["compare"] = np.ones(n)
+    cols["slip_rows"] = np.zeros(0, dtype=np.int64)
+    if "rig_k" in frame.columns:
+        rk = _numeric(frame["rig_k"])
+        slip = np.flatnonzero(np.r_[rk[0] < 0, (np.diff(rk) != 1) | (rk[1:] < 0)])
+        for i in slip:
+            cols["compare"][i: i + 2] = 0.0
+        cols["slip_rows"] = slip
     if cols["t_s"].size < 10:
         raise PneumpcInputError(f"{c} closed-loop log has {cols['t_s'].size} rows; at least 10 are needed")
     return cols
+
+
+def _numeric(col: Any) -> np.ndarray:
+    """A column as floats; missing or non-numeric values as 0 (not an overrun)."""
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce").fillna(0.0).to_numpy(dtype=float)
 
 
 def _base_config(circuit: str, config: Any = None, overrides: Mapping[str, Any] | None = None) -> tuple[Any, Any]:
@@ -297,15 +372,39 @@ def fed_commands(log: Mapping[str, np.ndarray], circuit: str,
 CHANNEL_WORSE = 0.01
 #: at most this many rounds of (late commands at the fit, fit again) in identify twin
 LATE_ROUNDS = 6
+#: latencies (of ``latency_range``, best first at the start values) given a short fit each: all
+#: of the default range. At a start far from the rig (M 2 x) the replay's cost at the start values
+#: ranked the true latency 4th of 5 (D-I15)
+SHORT_FITS = 5
+#: the short fits use the log's first this many seconds (the latency is the log's throughout)
+SHORT_FIT_S = 10.0
 #: samples compared after a switch to decide whether its command was late (beyond the delay)
 LATE_WINDOW = 4
 #: a switch is marked late only when that fits better than on time by this factor (noise margin)
 LATE_MARGIN = 0.8
+#: candidates (latencies, paths) whose costs are within this fraction of the lowest are told
+#: apart by fewer late commands, then by nearness to the configured latency: with late commands,
+#: d - 1 with most commands late mimics d (a rig run log, 2026-12-17: 0.06629 against 0.06686,
+#: 17 of 20 switches "late", D-I15)
+LATENCY_MARGIN = 0.05
+
+
+def _pick(costs: Mapping[Any, float], tie: Any) -> Any:
+    """The key of ``costs`` to keep: the lowest cost, unless others are within
+    :data:`LATENCY_MARGIN` of it; among those, the smallest ``tie(key)``."""
+    low = min(costs.values())
+    near = [k for k, v in costs.items() if v <= (1.0 + LATENCY_MARGIN) * low]
+    return min(near, key=lambda k: (tie(k), costs[k]))
+
+
+def _n_late(late: np.ndarray | None) -> int:
+    return 0 if late is None else int(np.sum(late))
 
 
 def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
                   precharge_steps: int | None = None,
-                  scales: Mapping[str, float] | None = None) -> np.ndarray:
+                  scales: Mapping[str, float] | None = None,
+                  position: str = POSITION_RESIDUAL) -> np.ndarray:
     """Which logged commands took one sample longer to act than ``cfg``'s latency (issue 19).
 
     A rig samples its outputs at a phase of its own; when the loop's write lands just before or
@@ -319,7 +418,8 @@ def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
     log better by the factor :data:`LATE_MARGIN`, else the answer expected: the last switch's in
     a first sweep (the phase that makes a command late drifts slowly), the first sweep's in a
     second. The later switches inside the window are taken to be like this one in the first
-    sweep, as the first sweep found them in the second.
+    sweep, as the first sweep found them in the second. The misfit is that of the fit's
+    channels (:func:`cost_channels` of ``position``).
 
     Returns
     -------
@@ -331,7 +431,7 @@ def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
     c = _circuit(circuit)
     sc = dict(DEFAULT_SCALES)
     sc.update(scales or {})
-    chans = twin_channels(c)
+    chans = cost_channels(c, position)
     plant = make_plant(c, cfg.params, cfg.plant.replace(**_NOISE_OFF))
     y0 = min(max(float(log["y_m"][0]), cfg.params.geometry.y_min), cfg.params.geometry.y_max)
     meas = plant.reset(y=y0, pa=float(log["pa_Pa"][0]), pb=float(log["pb_Pa"][0]))
@@ -346,7 +446,12 @@ def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
     n = log["t_s"].size
     modes = log["mode"].astype(np.int64).tolist()
     pumps = (log["pump_on"].astype(bool).tolist() if c == "VC" else [False] * n)
-    obs = np.stack([np.asarray(log[ch], dtype=float) / sc[ch] for ch in chans])
+    Ts = float(log["Ts"])
+    ylog = np.asarray(log["y_m"], dtype=float)
+    # per row, what the channels compare, scaled: the logged increment y[k] - y[k-1] for v_m_s
+    obs = np.stack([np.diff(ylog, prepend=ylog[0]) / (Ts * sc[ch]) if ch == "v_m_s"
+                    else np.asarray(log[ch], dtype=float) / sc[ch] for ch in chans])
+    w = np.asarray(log.get("compare", np.ones(n)), dtype=float)   # clock slips: not compared
     window = plant.delay + LATE_WINDOW
     start = plant.snapshot()
 
@@ -358,11 +463,15 @@ def late_commands(log: Mapping[str, np.ndarray], cfg: Any, circuit: str,
         """Squared scaled misfit of rows k+1 .. k+window, row k's command late or not; the later
         rows late as ``prior`` says (None: as ``option``, the latency holding for a while)."""
         e = 0.0
+        y_prev = plant.true_state()["y"]
         for j in range(k, min(k + window, n - 1)):
             f = option if (j == k or prior is None) else bool(prior[j])
             m = plant.step(*cmd(j, f))
-            r = (plant.true_state()["y"], m.pa, m.pb, m.pt)
-            e += float(sum((r[i] / sc[ch] - obs[i, j + 1]) ** 2 for i, ch in enumerate(chans)))
+            y = plant.true_state()["y"]
+            r = {"y_m": y, "v_m_s": (y - y_prev) / Ts, "pa_Pa": m.pa, "pb_Pa": m.pb, "pt_Pa": m.pt}
+            y_prev = y
+            e += float(sum((r[ch] / sc[ch] - obs[i, j + 1]) ** 2 for i, ch in enumerate(chans))
+                       ) * float(w[j + 1])
         return e
 
     def sweep(prior: np.ndarray | None) -> np.ndarray:
@@ -403,8 +512,11 @@ class TwinFit:
     bounds : dict
         ``key -> (low, high)`` used by the optimiser.
     residuals : dict
-        Per channel: RMS and max |replayed - logged| at the start and at the
-        fit, in the channel's unit (m or Pa), and its scale.
+        Per channel (``y_m``, ``v_m_s`` and the pressures): RMS and max
+        |replayed - logged| at the start and at the fit, in the channel's
+        unit (m, m/s or Pa), its scale and whether it was ``fitted``.
+    position : str
+        How the position entered the fit: "increment" (``v_m_s``) or "absolute" (``y_m``).
     cost : float
         ``0.5 sum r^2`` of the scaled residuals at the fit.
     nfev : int
@@ -447,6 +559,7 @@ class TwinFit:
     precharge: dict[str, Any] = field(default_factory=dict)
     latency: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    position: str = POSITION_RESIDUAL
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (``params.json``): ``fitted``, ``uncertainty``, per-key detail, residuals."""
@@ -464,6 +577,7 @@ class TwinFit:
                                  "independent (a lower bound)",
             "residuals": self.residuals,
             "residual_scales": dict(self.scales),
+            "position_residual": self.position,
             "cost": self.cost,
             "nfev": self.nfev,
             "replays": self.replays,
@@ -474,6 +588,9 @@ class TwinFit:
             "latency": dict(self.latency),
             "warnings": list(self.warnings),
             "samples": int(self.log["t_s"].size) if self.log else 0,
+            "overrun_rows_read_as_M1": [int(i) for i in self.log.get("overrun_rows", [])],
+            "clock_slip_rows": [int(i) for i in self.log.get("slip_rows", [])],
+            "rows_not_compared": int(np.sum(self.log["compare"] == 0)) if "compare" in self.log else 0,
             "Ts": float(self.log["Ts"]) if self.log else None,
         }
 
@@ -545,6 +662,7 @@ def fit_twin(
     latency: str | int = "estimate",
     latency_range: Sequence[int] = (0, 1, 2, 3, 4),
     latency_jitter: bool | None = None,
+    position: str = POSITION_RESIDUAL,
 ) -> TwinFit:
     """Fit configuration keys of the twin to a closed-loop log (SPEC 15).
 
@@ -592,6 +710,10 @@ def fit_twin(
         makes that vary from switch to switch) and replay them so. Default:
         with ``latency="estimate"``. Reported in ``latency``
         (``late_commands`` of ``switches``).
+    position : {"increment", "absolute"}
+        How the position enters the residual (module docstring, D-I15):
+        its increments per sample (``v_m_s``, default) or the absolute
+        position (``y_m``, the 0.2 fit).
 
     Returns
     -------
@@ -617,9 +739,7 @@ def fit_twin(
             raise PneumpcInputError(f"residual scale {ch}={v!r}: channels are {', '.join(sc)}, scales > 0")
         sc[ch] = float(v)
     pre_steps, pre_src = _precharge(data, c, precharge_s, float(log["Ts"]))
-    chans = twin_channels(c)
-    obs = np.concatenate([log[ch] for ch in chans])
-    w = np.concatenate([np.full(log["t_s"].size, 1.0 / sc[ch]) for ch in chans])
+    chans = cost_channels(c, position)
     # optimise in units of the start value (or of the upper bound for a zero default)
     typ = np.where(x0 != 0.0, np.abs(x0), np.maximum(np.abs(lo), np.abs(hi)))
     n_bad = [0]
@@ -637,8 +757,9 @@ def fit_twin(
         if not jitter:
             return None
         cfg = cfg_at(x)
+        log = cur[0]
         try:
-            cands = [None, late_commands(log, cfg, c, pre_steps, sc)]
+            cands = [None, late_commands(log, cfg, c, pre_steps, sc, position)]
         except (SimulationError, PneumpcConfigError):
             return current
         if current is not None:
@@ -654,20 +775,23 @@ def fit_twin(
                 best_c, best_v = v, cand
         return best_v
 
+    #: the log the optimiser fits: the whole log, or its head during the short fits
+    cur = [log]
+    n_head = min(log["t_s"].size, max(10, int(round(SHORT_FIT_S / float(log["Ts"])))))
+    head = {k: (v if k in ("Ts", "overrun_rows", "slip_rows") else v[:n_head]) for k, v in log.items()}
+
     def run(x: np.ndarray) -> np.ndarray:
         n_rep[0] += 1
-        rep = replay(log, cfg_at(x), c, pre_steps, late[0])
-        return np.concatenate([rep[ch] for ch in chans])
-
-    fail = np.full(obs.size, 1e3)
+        rep = replay(cur[0], cfg_at(x), c, pre_steps, late[0])
+        return np.concatenate([_scaled(rep, cur[0], ch, sc) for ch in chans])
 
     def resid(z: np.ndarray) -> np.ndarray:
         x = np.clip(z * typ, lo, hi)
         try:
-            return (run(x) - obs) * w
+            return run(x)
         except SimulationError:  # a replay that blows up is far from any fit
             n_bad[0] += 1
-            return fail
+            return np.full(len(chans) * cur[0]["t_s"].size, 1e3)
 
     t0 = time.perf_counter()
     try:
@@ -702,6 +826,7 @@ def fit_twin(
         nonlocal base
         base = cfg
 
+    ranked: list[int] = []      # the candidate latencies, best first at the start values
     if latency == "estimate":
         cands = sorted({int(v) for v in latency_range if int(v) >= 0})
         if not cands:
@@ -710,7 +835,7 @@ def fit_twin(
         ranked = sorted(costs, key=lambda k: (costs[k], abs(k - d_hw0)))
         best = ranked[0]
         lat.update(method="replay cost over params.timing.d_hw at the start values; short fits "
-                          "at the three best; the full fit at the best of those"
+                          "at each on the log's head, the full fit at the best of those"
                           + ("; at each, which commands acted one sample later (late_commands)"
                              if jitter else ""),
                    cost_start={str(k): v for k, v in costs.items()})
@@ -731,29 +856,44 @@ def fit_twin(
                              diff_step=1e-2, x_scale=1.0,
                              max_nfev=nfev or max_nfev or 100 * (len(ks) + 1))
 
-    def search(late_first: bool) -> tuple[Any, int, np.ndarray | None, Any, dict[str, Any]]:
+    def search(late_first: bool, cands: Sequence[Any]
+               ) -> tuple[Any, int, np.ndarray | None, Any, dict[str, Any]]:
         """One path of the fit: (solution, d_hw, late commands, base config, latency notes).
         ``late_first``: the late commands are found at the start values, before any fit; else
-        at the fitted values, and the fit is refined with them."""
+        at the fitted values, and the fit is refined with them. ``cands``: the latencies given a
+        short fit (best first)."""
         info: dict[str, Any] = {}
         best = int(base.params.timing.d_hw)
         late[0] = None
         z_start = x0 / typ
-        if latency == "estimate" and len(ranked) > 1:
+        if latency == "estimate" and len(cands) > 1:
             # the start values may be far enough off to prefer a wrong delay: a short fit at each
-            # of the three best delays, the full fit from the best of them
+            # candidate (on the log's head, SHORT_FIT_S), the full fit from the best of them
             short, short_late = {}, {}
-            for dh in ranked[:3]:
-                with_dhw(dh)
-                late[0] = short_late[dh] = find_late(x0) if late_first else None
-                short[dh] = solve(x0 / typ, 10 * (len(ks) + 1))
-            best = min(short, key=lambda k: (float(short[k].cost), abs(k - d_hw0)))
+            cur[0] = head
+            try:
+                for dh in [int(v) for v in cands][:SHORT_FITS]:
+                    with_dhw(dh)
+                    late[0] = short_late[dh] = find_late(x0) if late_first else None
+                    short[dh] = solve(x0 / typ, 10 * (len(ks) + 1))
+            finally:
+                cur[0] = log
+            best = _pick({k: float(v.cost) for k, v in short.items()},
+                         lambda k: (_n_late(short_late[k]), abs(k - d_hw0)))
             info["short_fit_cost"] = {str(k): 2.0 * float(v.cost) for k, v in short.items()}
+            info["short_fit_rows"] = int(n_head)
             with_dhw(best)
-            late[0] = short_late[best]
+            if late_first and n_head < log["t_s"].size:
+                late[0] = find_late(x0)                   # over the whole log
+            else:
+                late[0] = short_late[best]
             z_start = short[best].x
-        elif late_first:
-            late[0] = find_late(x0)
+        else:
+            if latency == "estimate" and cands:
+                best = int(cands[0])
+                with_dhw(best)
+            if late_first:
+                late[0] = find_late(x0)
         sol = solve(z_start)
         for _ in range(LATE_ROUNDS if jitter else 0):
             # which commands were late, at the fitted values; refitted while that changes
@@ -769,7 +909,8 @@ def fit_twin(
             near = [v for v in (best - 1, best + 1) if v >= 0]
             costs_fit, near_late = scan(xf, near, with_late=jitter)
             costs_fit[best] = 2.0 * float(sol.cost)
-            nb = min(costs_fit, key=lambda k: (costs_fit[k], abs(k - best)))
+            near_late[best] = late[0]
+            nb = _pick(costs_fit, lambda k: (k != best, _n_late(near_late[k])))
             if nb != best:
                 best = nb
                 with_dhw(best)
@@ -779,16 +920,20 @@ def fit_twin(
         return sol, best, late[0], base, info
 
     start_base = base
-    paths = [search(False)]
+    paths = [search(False, ranked)]
     if jitter:
         # the late commands found at the start values can be the start's model error, not the
         # log's (a start 30 % off flags most switches); found at a fit they can come too late
-        # to undo a fit the jitter misled (a Modbus log): both paths, the better one kept
+        # to undo a fit the jitter misled (a Modbus log): both paths, the better one kept. The
+        # second gives short fits to the first's two best latencies only (time)
         _restore(start_base)
-        paths.append(search(True))
+        sf = paths[0][4].get("short_fit_cost", {})
+        paths.append(search(True, sorted(sf, key=lambda k: sf[k])[:2] if sf else ranked))
         lat["paths_cost"] = {"late_after_fit": 2.0 * float(paths[0][0].cost),
                              "late_at_start": 2.0 * float(paths[1][0].cost)}
-    sol, best, late[0], chosen_base, info = min(paths, key=lambda p: float(p[0].cost))
+    i_path = _pick({i: float(p[0].cost) for i, p in enumerate(paths)},
+                   lambda i: (_n_late(paths[i][2]), abs(paths[i][1] - d_hw0), i))
+    sol, best, late[0], chosen_base, info = paths[i_path]
     _restore(chosen_base)
     lat.update(info)
     Ts = float(log["Ts"])
@@ -806,7 +951,7 @@ def fit_twin(
     elapsed = time.perf_counter() - t0
     xf = np.clip(sol.x * typ, lo, hi)
     fit_rep = replay(log, cfg_at(xf), c, pre_steps, late[0])
-    m, n = obs.size, len(ks)
+    m, n = len(chans) * int(np.sum(log["compare"] > 0)), len(ks)
     s2 = 2.0 * float(sol.cost) / max(m - n, 1)
     jac = np.asarray(sol.jac)
     try:
@@ -816,13 +961,14 @@ def fit_twin(
         std = np.full(n, math.nan)
     res = {}
     warnings: list[str] = []
-    for ch in chans:
-        d0 = start_rep[ch] - log[ch]
-        d1 = fit_rep[ch] - log[ch]
+    for ch in ("y_m", "v_m_s") + twin_channels(c)[1:]:
+        sel = log["compare"] > 0                      # the rows compared (no clock slip)
+        d0 = (_scaled(start_rep, log, ch, sc) * sc[ch])[sel]
+        d1 = (_scaled(fit_rep, log, ch, sc) * sc[ch])[sel]
         res[ch] = {"rms_start": float(np.sqrt(np.mean(d0 ** 2))), "max_start": float(np.max(np.abs(d0))),
                    "rms": float(np.sqrt(np.mean(d1 ** 2))), "max": float(np.max(np.abs(d1))),
-                   "unit": "m" if ch == "y_m" else "Pa", "scale": sc[ch]}
-        if res[ch]["rms"] > (1.0 + CHANNEL_WORSE) * res[ch]["rms_start"]:
+                   "unit": _UNITS.get(ch, "Pa"), "scale": sc[ch], "fitted": ch in chans}
+        if ch in chans and res[ch]["rms"] > (1.0 + CHANNEL_WORSE) * res[ch]["rms_start"]:
             warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} {res[ch]['unit']} is "
                             f"worse than the start's {res[ch]['rms_start']:.3g}")
     fit_cost = _cost(fit_rep, log, chans, sc)
@@ -839,13 +985,14 @@ def fit_twin(
         message=msg, scales={ch: sc[ch] for ch in chans}, config=cfg_at(xf), log=log,
         replay_start=start_rep, replay_fit=fit_rep, base=defaults.name,
         precharge={"source": pre_src, "steps": pre_steps}, latency=lat, warnings=warnings,
+        position=position,
     )
 
 
 def _cost(rep: Mapping[str, np.ndarray], log: Mapping[str, np.ndarray], chans: Sequence[str],
           sc: Mapping[str, float]) -> float:
     """``sum r^2`` of the scaled residuals of a replay (2 x the least-squares cost)."""
-    return float(sum(np.sum(((rep[ch] - log[ch]) / sc[ch]) ** 2) for ch in chans))
+    return float(sum(np.sum(_scaled(rep, log, ch, sc) ** 2) for ch in chans))
 
 
 def _precharge(data: Any, circuit: str, precharge_s: float | None, Ts: float) -> tuple[int | None, str]:
