@@ -446,6 +446,18 @@ def test_clock_slips_of_a_rig_log_are_not_compared(dpc_log):
     assert blind.cost > 10 * fit.cost
 
 
+def test_a_counter_with_a_gap_is_not_used_and_a_missing_reading_is_a_slip(dpc_log):
+    df = dpc_log[["t_s", "y_m", "pa_Pa", "pb_Pa", "mode"]].copy()
+    df["rig_k"] = np.arange(len(df), dtype=float)
+    df.loc[5, "rig_k"] = np.nan                         # not a counter to trust: ignored
+    log = read_log(df, "DPC")
+    assert log["slip_rows"].size == 0 and np.all(log["compare"] == 1)
+    df["rig_k"] = np.arange(len(df))
+    df.loc[7, "rig_k"] = -1                             # a row without a reading (I/O error)
+    log = read_log(df, "DPC")
+    assert list(log["slip_rows"]) == [7, 8] and list(np.flatnonzero(log["compare"] == 0)) == [7, 8, 9]
+
+
 def test_fed_commands_drop_a_late_command_followed_by_one_on_time():
     from pneumpc.ident.twin import fed_commands
 

@@ -179,8 +179,9 @@ def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
     n = cols["t_s"].size
     cols["compare"] = np.ones(n)
     cols["slip_rows"] = np.zeros(0, dtype=np.int64)
-    if "rig_k" in frame.columns:
-        rk = _numeric(frame["rig_k"])
+    rk = (np.asarray(_to_numeric(frame["rig_k"]), dtype=float) if "rig_k" in frame.columns
+          else np.full(n, np.nan))
+    if np.all(np.isfinite(rk)):      # a counter with a gap or a text in it is not used
         slip = np.flatnonzero(np.r_[rk[0] < 0, (np.diff(rk) != 1) | (rk[1:] < 0)])
         for i in slip:
             cols["compare"][i: i + 2] = 0.0
@@ -188,6 +189,13 @@ def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
     if cols["t_s"].size < 10:
         raise PneumpcInputError(f"{c} closed-loop log has {cols['t_s'].size} rows; at least 10 are needed")
     return cols
+
+
+def _to_numeric(col: Any) -> np.ndarray:
+    """A column as floats, NaN where a value is missing or not a number."""
+    import pandas as pd
+
+    return pd.to_numeric(col, errors="coerce").to_numpy(dtype=float)
 
 
 def _numeric(col: Any) -> np.ndarray:
@@ -971,6 +979,11 @@ def fit_twin(
         if ch in chans and res[ch]["rms"] > (1.0 + CHANNEL_WORSE) * res[ch]["rms_start"]:
             warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} {res[ch]['unit']} is "
                             f"worse than the start's {res[ch]['rms_start']:.3g}")
+    n_off = int(np.sum(log["compare"] == 0))
+    if n_off > 0.25 * log["t_s"].size:
+        warnings.append(f"{n_off} of {log['t_s'].size} rows were not compared: the rig's counter rig_k "
+                        f"slipped at {log['slip_rows'].size} rows (readings taken on the other side of a "
+                        f"rig tick); the fit rests on the rest -- record on a less loaded machine")
     fit_cost = _cost(fit_rep, log, chans, sc)
     if not fit_cost < start_cost:
         warnings.insert(0, f"the fitted residual (cost {fit_cost:.4g}) is not better than the start's "
