@@ -21,13 +21,9 @@ from pneumpc.runs.runner import simulate_experiment
 #: the "true" rig of the tests: the default reading's values moved by +30 %, +20 % and x1.6
 #: (relative, so they stay a perturbation of whatever the default reading is)
 _D = get_experiment("PTest1")
-
-
 HIDDEN = {"params.geometry.M": round(1.3 * _D.params.geometry.M, 6),
           "plant.friction_scale": 1.2,
           "params.geometry.V_a0": round(1.6 * _D.params.geometry.V_a0, 12)}
-
-
 KEYS = ",".join(HIDDEN)
 
 
