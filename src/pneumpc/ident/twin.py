@@ -171,7 +171,7 @@ def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
                 f"VC closed-loop log: column 'pump_on' must be 0 or 1; data row {i} has {p[i]!r}")
         cols["pump_on"] = p.astype(np.int64)
     if "overrun" in frame.columns:
-        over = np.flatnonzero(np.asarray(_numeric(frame["overrun"]), dtype=float) > 0)
+        over = np.flatnonzero(np.nan_to_num(_to_numeric(frame["overrun"]), nan=0.0) > 0)
         cols["mode"][over] = 1
         if c == "VC":
             cols["pump_on"][over] = 0
@@ -179,7 +179,7 @@ def read_log(data: Any, circuit: str) -> dict[str, np.ndarray]:
     n = cols["t_s"].size
     cols["compare"] = np.ones(n)
     cols["slip_rows"] = np.zeros(0, dtype=np.int64)
-    rk = (np.asarray(_to_numeric(frame["rig_k"]), dtype=float) if "rig_k" in frame.columns
+    rk = (_to_numeric(frame["rig_k"]) if "rig_k" in frame.columns
           else np.full(n, np.nan))
     if np.all(np.isfinite(rk)):      # a counter with a gap or a text in it is not used
         slip = np.flatnonzero(np.r_[rk[0] < 0, (np.diff(rk) != 1) | (rk[1:] < 0)])
@@ -196,13 +196,6 @@ def _to_numeric(col: Any) -> np.ndarray:
     import pandas as pd
 
     return pd.to_numeric(col, errors="coerce").to_numpy(dtype=float)
-
-
-def _numeric(col: Any) -> np.ndarray:
-    """A column as floats; missing or non-numeric values as 0 (not an overrun)."""
-    import pandas as pd
-
-    return pd.to_numeric(col, errors="coerce").fillna(0.0).to_numpy(dtype=float)
 
 
 def _base_config(circuit: str, config: Any = None, overrides: Mapping[str, Any] | None = None) -> tuple[Any, Any]:
