@@ -211,3 +211,35 @@ def test_the_rig_loop_gives_the_detector_the_rigs_actuation_delay(tmp_path):
     rl = RigLoop(cfg, io, tmp_path / "a", duration_s=0.05, realtime=False, figures=False)
     assert rl.controller.d != cfg.params.timing.delay          # the case the rule is about
     assert rl.diagnosis.gen.d == cfg.params.timing.delay
+
+
+def test_a_valve_alarm_waits_until_its_two_hypotheses_separate(monkeypatch):
+    """D-DG11, on the rig log of the CI run of 2026-12-17 that failed: EV1 stuck open from 1.0 s
+    while an overrun had left both chambers vented, so it showed only when pump A charged at
+    1.57 s. At the CUSUM's crossing (1.67 s) "both valves open" fitted 60 times better than
+    "both closed" but led by less than h (3.0 against 4.7), and D-DG6's rule named
+    stuck-closed:CV1; waiting two more samples names stuck-open:EV1, on both backends."""
+    import csv
+    from pathlib import Path
+
+    import pneumpc.diagnosis.detector as D
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.campaign import REFERENCE
+
+    f = Path(__file__).parent / "data" / "modbus_stuck_open_EV1_vented_DPC.csv"
+    rows = list(csv.DictReader(f.open()))
+    s = {k: np.array([float(r[k]) if r[k] != "" else math.nan for r in rows]) for k in rows[0]}
+    ts = (s["rig_k"] - s["rig_k"][0]) * TS           # the rig's clock (the log has clock slips)
+    params = get_experiment(REFERENCE["DPC"]).params
+
+    def first(backend: str):
+        al = replay_alarms("DPC", s, params=params, t_s=ts, clock=True, backend=backend)
+        return [(round(a.t_s, 6), a.kind, a.target) for a in al]
+
+    new = [first(bk) for bk in ("numba", "python")]
+    assert new[0] == new[1]
+    assert new[0][0] == (1.69, "stuck-open", "EV1"), new[0]
+    monkeypatch.setattr(D, "ISOLATION_WAIT", 0)       # D-DG6 alone: decided at the crossing
+    old = [first(bk) for bk in ("numba", "python")]
+    assert old[0] == old[1]
+    assert old[0][:2] == [(1.67, "stuck-closed", "CV1"), (1.7, "stuck-open", "EV1")], old[0]

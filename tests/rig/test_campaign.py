@@ -46,9 +46,16 @@ def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
     for e in doc["faults"][1:]:
         assert e["detected"] and e["isolated"], e
         assert e["detection_ms"] >= 0.0 and e["false_alarms"] == 0, e
-        # a stuck sensor and a stuck-open exhaust valve act at once: observable from the onset
-        assert e["observable_ms"] == 0.0 and not e["latent"], e
-        assert e["detection_after_observable_ms"] == e["detection_ms"], e
+        # a stuck sensor acts at once; an exhaust valve stuck open once its chamber is above
+        # atmosphere (D-DG5) -- at the onset on the nominal path, later if a real-time hiccup
+        # left the chamber vented (one CI run of 2026-12-17, D-DG11)
+        assert e["observable_ms"] is not None and not e["latent"], e
+        if e["fault"].startswith("stuck:pa"):
+            assert e["observable_ms"] == 0.0, e
+        assert e["detection_after_observable_ms"] == pytest.approx(
+            e["detection_ms"] - e["observable_ms"], abs=1e-6), e
+        # named within 300 ms of the first sample it could show at (D-DG5)
+        assert e["detection_after_observable_ms"] <= 300.0, e
         if e["detection_ms"] > 300.0:  # checked at the end: every other assertion runs first
             late.append((e["fault"], e["detection_ms"]))
     md = (tmp_path / "faults.md").read_text()
@@ -59,7 +66,7 @@ def test_short_campaign_writes_faults_json_and_a_summary(tmp_path):
     assert doc["baseline"]["alarms"] == [], doc["baseline"]["alarms"]
     assert (tmp_path / "faults.html").read_text().startswith("<!doctype html>")
     if late:
-        # issue 19 is open on this: over real-time Modbus a fault is sometimes first named when the
-        # controller next uses the component (one CI run of 2026-12-17: stuck-open:EV1 at 690 ms)
-        pytest.xfail(f"issue 19 open: named later than 300 ms: {late}")
+        # SPEC 20's 300 ms from the onset is what issue 19 is blocked on: a fault the run gave
+        # no chance to show (here: a vented chamber) is named when it can first show
+        pytest.xfail(f"issue 19 (blocked): named later than 300 ms after the onset: {late}")
 

@@ -84,9 +84,13 @@ DI_EVN, DI_EVORD, DI_HYPSET, DI_SINCE, DI_YSAME, DI_SAME, DI_QUIET, DI_K, DI_DEG
     0, 12, 72, 132, 144, 145, 151, 152, 153)
 # would an alarm be new, would it degrade: [test 3 (missing, flat, spike)][channel 6]; live channels
 DI_EMIT, DI_DEGR, DI_LIVE = 159, 177, 195
-DI_SIZE = 201
-# events, float64 ``EV`` [n][E_SIZE]
-E_TEST, E_CH, E_S, E_STAT, E_CTX, E_LOW, E_OTHER, E_FROZEN, E_FRAC, E_SIZE = range(10)
+# 1 if the pressures were not judged at this sample (a position jump, see ``detector_step``)
+DI_MUTED = 201
+DI_SIZE = 202
+# events, float64 ``EV`` [n][E_SIZE]; a CUSUM event of a chamber also carries its context's two
+# valve-hypothesis misfits and whether any sample weighed them (E_E0, E_E1, E_HAS; D-DG11)
+(E_TEST, E_CH, E_S, E_STAT, E_CTX, E_LOW, E_OTHER, E_FROZEN, E_FRAC, E_E0, E_E1, E_HAS,
+ E_SIZE) = range(13)
 EV_MAX = 64
 T_MISSING, T_FLAT, T_SPIKE, T_CUSUM = 0, 1, 2, 3
 #: context codes (the strings of the Python reference)
@@ -317,7 +321,8 @@ def detector_step(x, F, I, P, C, mp, tab, r, DP, DF, DI, EV):  # pragma: no cove
         v = x[0] if i == 5 else x[1 + i]
         if not (v == v and v != np.inf and v != -np.inf):
             if DI[DI_DEG + i] == 0 and DI[DI_EMIT + T_MISSING * 6 + i] != 0:
-                n_ev = _event(EV, n_ev, T_MISSING, i, 0, 1.0, 0, False, False, False, np.nan)
+                n_ev = _event(EV, n_ev, T_MISSING, i, 0, 1.0, 0, False, False, False, np.nan,
+                              np.nan, np.nan, False)
                 if DI[DI_DEGR + T_MISSING * 6 + i] != 0:
                     DI[DI_DEG + i] = 1
             DI[DI_SAME + i] = 0
@@ -328,7 +333,7 @@ def detector_step(x, F, I, P, C, mp, tab, r, DP, DF, DI, EV):  # pragma: no cove
             if DI[DI_SAME + i] + 1 > lim and DI[DI_DEG + i] == 0 \
                     and DI[DI_EMIT + T_FLAT * 6 + i] != 0:
                 n_ev = _event(EV, n_ev, T_FLAT, i, 0, float(DI[DI_SAME + i] + 1), 0, False,
-                              False, False, np.nan)
+                              False, False, np.nan, np.nan, np.nan, False)
                 if DI[DI_DEGR + T_FLAT * 6 + i] != 0:
                     DI[DI_DEG + i] = 1
         DF[DF_LAST + i] = v
@@ -337,6 +342,7 @@ def detector_step(x, F, I, P, C, mp, tab, r, DP, DF, DI, EV):  # pragma: no cove
     if zy == zy and abs(zy) > DP[DP_SPIKE + 5]:
         DI[DI_QUIET] = 3
     feed = np.empty(2)
+    DI[DI_MUTED] = 1 if DI[DI_QUIET] > 0 else 0
     for oi in range(6):
         i = 5 if oi == 0 else oi - 1
         zi = DF[DF_Z + i]
@@ -359,7 +365,7 @@ def detector_step(x, F, I, P, C, mp, tab, r, DP, DF, DI, EV):  # pragma: no cove
                 DF[DF_PEND + i] = 0.0
                 if DI[DI_EMIT + T_SPIKE * 6 + i] != 0:
                     n_ev = _event(EV, n_ev, T_SPIKE, i, 0, abs(pend), 0, False, False, False,
-                                  np.nan)
+                                  np.nan, np.nan, np.nan, False)
                 continue
             nfeed = 0
             if abs(zi) > spk:
@@ -383,7 +389,8 @@ def detector_step(x, F, I, P, C, mp, tab, r, DP, DF, DI, EV):  # pragma: no cove
 
 
 @njit(cache=True)
-def _event(EV, n, test, i, s, stat, ctx, low, other, frozen, frac):  # pragma: no cover
+def _event(EV, n, test, i, s, stat, ctx, low, other, frozen, frac, e0, e1,
+           has):  # pragma: no cover - compiled
     if n < EV.shape[0]:
         EV[n, E_TEST] = test
         EV[n, E_CH] = i
@@ -394,6 +401,9 @@ def _event(EV, n, test, i, s, stat, ctx, low, other, frozen, frac):  # pragma: n
         EV[n, E_OTHER] = 1.0 if other else 0.0
         EV[n, E_FROZEN] = 1.0 if frozen else 0.0
         EV[n, E_FRAC] = frac
+        EV[n, E_E0] = e0
+        EV[n, E_E1] = e1
+        EV[n, E_HAS] = 1.0 if has else 0.0
     return n + 1
 
 
@@ -464,15 +474,23 @@ def _cusum(i, zi, k, F, I, DP, DF, DI, EV, n_ev):  # pragma: no cover - compiled
             other = False
             frozen = False
             frac = np.nan
+            e0 = np.nan
+            e1 = np.nan
+            has = False
             if chamber:
                 low = DF[DF_MLOW + i] < -0.5
                 ho = DF_HYP + 20 * i + 10 * s + 2 * context
-                other = DI[hs + context] != 0 and DF[ho] - DF[ho + 1] > DP[DP_H + i]
+                has = DI[hs + context] != 0
+                if has:
+                    e0 = DF[ho]
+                    e1 = DF[ho + 1]
+                other = has and DF[ho] - DF[ho + 1] > DP[DP_H + i]
                 jo = 1 - i
                 g_other = DF[DF_GM + jo] if s == 0 else DF[DF_GP + jo]
                 frozen = DI[DI_YSAME] >= k - DI[DI_SINCE + 2 * i + s] and g_other > 0.0
                 frac = F[F_EXF + i]
-            n_ev = _event(EV, n_ev, T_CUSUM, i, s, DF[go], context, low, other, frozen, frac)
+            n_ev = _event(EV, n_ev, T_CUSUM, i, s, DF[go], context, low, other, frozen, frac,
+                          e0, e1, has)
             DF[go] = 0.0
             DI[en] = 0
             if chamber:

@@ -64,6 +64,23 @@ _IY = CHANNELS.index("y")
 _CHAMBER = {"pa": ("CV1", "EV1", "A"), "pb": ("CV2", "EV2", "B")}
 #: a chamber loss below this fraction of its exhaust valve's flow is a seal leak, not the valve
 LEAK_FRACTION = 0.35
+#: samples a valve alarm may wait for its two valve hypotheses to separate (D-DG11) [samples]
+ISOLATION_WAIT = 10
+_CHAMBER_CHANNELS = tuple((CHANNELS.index(c), c) for c in _CHAMBER)
+
+
+@dataclass
+class _Wait:
+    """A chamber alarm whose valve is not yet told (D-DG11): the sample its statistic crossed
+    ``h``, that statistic, the context it was built in, the other isolation inputs, and the two
+    valve hypotheses' misfits so far."""
+
+    k: int
+    context: str
+    stat: float
+    kw: dict[str, Any]
+    e0: float
+    e1: float
 
 
 @dataclass(frozen=True)
@@ -239,6 +256,10 @@ class _PythonFaultDetector:
         self._motor_low = [0.0, 0.0]
         self._pending = [0.0] * n          # a jump beyond `spike` awaiting the next sample
         self._quiet = 0                    # samples left without judging the pressures
+        self._muted = False                # the pressures were not judged at this sample
+        # per channel and sign: a valve alarm waiting for its isolation (D-DG11)
+        self._wait: list[list[_Wait | None]] = [[None, None] for _ in range(n)]
+        self._n_waiting = 0
         self._gmax = [0.0] * n             # the largest CUSUM statistic so far (calibration)
         self.alarms: list[Alarm] = []
         self._seen: set[tuple[str, str]] = set()
@@ -284,6 +305,7 @@ class _PythonFaultDetector:
         zy = z[iy]
         if zy == zy and abs(zy) > self._spike[iy]:
             self._quiet = 3
+        self._muted = self._quiet > 0
         for i, c in self._order:
             zi = z[i]
             if c in _PRESSURES and self._quiet > 0:
@@ -316,6 +338,7 @@ class _PythonFaultDetector:
                 new += self._cusum(i, c, zv, t)
         if self._quiet > 0:
             self._quiet -= 1
+        new += self._waits(t, self._k)
         self._k += 1
         return new
 
@@ -349,8 +372,8 @@ class _PythonFaultDetector:
                 self._gmax[i] = g[i]
             if g[i] > self._h[i]:
                 context = max(ev, key=ev.get) if ev else ctx
-                kind, target = self._isolate(i, s, c, context)
-                out += self._raise(t, kind, target, c, float(g[i]), "cusum")
+                out += self._crossing(t, self._k, i, s, c, context, float(g[i]),
+                                      *self._isolation_inputs(i, s, c, context))
                 g[i] = 0.0
                 ev.clear()
                 if chamber:
@@ -412,13 +435,19 @@ class _PythonFaultDetector:
         charge, exhaust = (1, 3) if c == "pa" else (2, 4)
         return "charge" if m == charge else ("exhaust" if m == exhaust else "hold")
 
-    def _isolate(self, i: int, s: int, c: str, context: str) -> tuple[str, str]:
-        sign = 1 if s == 0 else -1
-        p = 0 if c == "pa" else 1
-        low = c in ("pa", "pb") and self._motor_low[p] < -0.5
-        other_valve, frozen = False, False
+    def _isolation_inputs(self, i: int, s: int, c: str, context: str
+                          ) -> tuple[bool, float, bool, bool, float, float, bool]:
+        """What :func:`isolate` needs of channel ``i``'s statistic of sign ``s`` as it crosses
+        ``h``: ``(motor_low, fraction, other_valve, position_frozen, e0, e1, has)`` with the
+        two valve hypotheses' misfits ``e0`` (both closed), ``e1`` (both open) and whether any
+        sample weighed them (``has``)."""
+        low = c in ("pa", "pb") and self._motor_low[0 if c == "pa" else 1] < -0.5
+        other_valve, frozen, e0, e1, has = False, False, math.nan, math.nan, False
         if c in _CHAMBER:
             e = self._hyp[i][s].get(context)
+            has = e is not None
+            if e is not None:
+                e0, e1 = e[0], e[1]
             # "both open" must fit better by as much as an alarm needs evidence (h, in the same
             # normalised units): a sample or two around a switch is no reason to leave the table
             other_valve = bool(e is not None and e[0] - e[1] > self._h[i])
@@ -428,9 +457,55 @@ class _PythonFaultDetector:
             j = CHANNELS.index("pb" if c == "pa" else "pa")
             g_other = self._gm[j] if s == 0 else self._gp[j]
             frozen = self._y_same >= self._k - self._since[i][s] and g_other > 0.0
-        return isolate(c, sign, context, self.circuit, motor_low=low,
-                       fraction=self.gen.exhaust_fraction.get(c, math.nan),
-                       other_valve=other_valve, position_frozen=frozen)
+        return low, self.gen.exhaust_fraction.get(c, math.nan), other_valve, frozen, e0, e1, has
+
+    def _crossing(self, t: float, k: int, i: int, s: int, c: str, context: str, stat: float,
+                  low: bool, frac: float, other: bool, frozen: bool, e0: float, e1: float,
+                  has: bool) -> list[Alarm]:
+        """A CUSUM of channel ``i``, sign ``s`` crossed ``h`` at sample ``k``: its alarm, or
+        none yet if the valve it names rests on hypotheses that have not separated (D-DG11:
+        it waits, at most :data:`ISOLATION_WAIT` samples, see :meth:`_waits`)."""
+        if self._wait[i][s] is not None:
+            return []               # this statistic's alarm already waits for its isolation
+        sign = 1 if s == 0 else -1
+        kw: dict[str, Any] = {"motor_low": low, "fraction": frac, "position_frozen": frozen}
+        if has and not abs(e0 - e1) > self._h[i] and (
+                isolate(c, sign, context, self.circuit, other_valve=True, **kw)
+                != isolate(c, sign, context, self.circuit, other_valve=False, **kw)):
+            self._wait[i][s] = _Wait(k, context, stat, kw, e0, e1)
+            self._n_waiting += 1
+            return []
+        kind, target = isolate(c, sign, context, self.circuit, other_valve=other, **kw)
+        return self._raise(t, kind, target, c, stat, "cusum")
+
+    def _waits(self, t: float, k: int) -> list[Alarm]:
+        """Sample ``k`` of every waiting valve alarm (D-DG11): a sample judged in the context
+        the statistic was built in adds its misfit of the two valve hypotheses (as
+        :meth:`_weigh`); the alarm is raised once one hypothesis leads by ``h``, or after
+        :data:`ISOLATION_WAIT` samples (then "both open" must lead by ``h``, as D-DG6)."""
+        out: list[Alarm] = []
+        if not self._n_waiting:
+            return out
+        for i, c in _CHAMBER_CHANNELS:
+            for s in (0, 1):
+                w = self._wait[i][s]
+                if w is None:
+                    continue
+                h = self._h[i]
+                if (k > w.k and not self._muted and c not in self.degraded
+                        and math.isfinite(self.z[i]) and self._context(c) == w.context):
+                    mr, hold, chg, exh = self.gen.valve_rates[c]
+                    sc = self._scale[i]
+                    if abs(chg + exh - 2.0 * hold) > self._nu * sc:
+                        w.e0 += ((mr - hold) / sc) ** 2
+                        w.e1 += ((mr - (chg + exh - hold)) / sc) ** 2
+                if abs(w.e0 - w.e1) > h or k - w.k >= ISOLATION_WAIT:
+                    self._wait[i][s] = None
+                    self._n_waiting -= 1
+                    kind, target = isolate(c, 1 if s == 0 else -1, w.context, self.circuit,
+                                           other_valve=bool(w.e0 - w.e1 > h), **w.kw)
+                    out += self._raise(t, kind, target, c, w.stat, "cusum")
+        return out
 
     def _action(self, kind: str, target: str) -> str:
         a = self.reactions.get(f"{kind}:{target}", self.reactions.get(kind, "alarm"))
@@ -530,11 +605,13 @@ class FaultDetector(_PythonFaultDetector):
         n = K.detector_step(gen._x, gen._F, gen._I, gen._P, gen._C, gen.mp, L.MODE_TABLE, gen._r,
                             self._DP, self._DF, self._DI, self._EV)
         self.z = self._DF[K.DF_Z:K.DF_Z + 6].copy()
-        if not n:
+        if not n and not self._n_waiting:
             return []
         if n > K.EV_MAX:  # pragma: no cover - bounded by construction (36 per sample)
             raise RuntimeError(f"fault detector: {n} events in one sample, room for {K.EV_MAX}")
-        t = (int(self._DI[K.DI_K]) - 1) * self.Ts if t_s is None else float(t_s)
+        k = int(self._DI[K.DI_K]) - 1
+        t = k * self.Ts if t_s is None else float(t_s)
+        self._muted = bool(self._DI[K.DI_MUTED])
         new: list[Alarm] = []
         for e in self._EV[:n].tolist():
             test, i = int(e[K.E_TEST]), int(e[K.E_CH])
@@ -546,11 +623,11 @@ class FaultDetector(_PythonFaultDetector):
             elif test == K.T_SPIKE:
                 new += self._raise(t, "spike", c, c, e[K.E_STAT], "spike")
             else:
-                kind, target = isolate(
-                    c, 1 if int(e[K.E_S]) == 0 else -1, K.CTX_NAMES[int(e[K.E_CTX])],
-                    self.circuit, motor_low=bool(e[K.E_LOW]), fraction=e[K.E_FRAC],
-                    other_valve=bool(e[K.E_OTHER]), position_frozen=bool(e[K.E_FROZEN]))
-                new += self._raise(t, kind, target, c, e[K.E_STAT], "cusum")
+                new += self._crossing(
+                    t, k, i, int(e[K.E_S]), c, K.CTX_NAMES[int(e[K.E_CTX])], e[K.E_STAT],
+                    bool(e[K.E_LOW]), e[K.E_FRAC], bool(e[K.E_OTHER]), bool(e[K.E_FROZEN]),
+                    e[K.E_E0], e[K.E_E1], bool(e[K.E_HAS]))
+        new += self._waits(t, k)
         return new
 
     def skip(self) -> None:
