@@ -220,8 +220,12 @@ def run_all(cmds: list[Command], work: Path, logs: Path, skip_slow: bool) -> Non
         with open(c.log, "w") as log:
             if what == "server":
                 (check, keep) = info  # type: ignore[misc]
+                # SIGINT at its default, so that _stop's SIGINT reaches it even when this
+                # script runs as a background job (whose children inherit SIGINT ignored)
                 proc = subprocess.Popen(["bash", "-c", c.text], cwd=work, env=env, stdout=log,
-                                        stderr=subprocess.STDOUT, start_new_session=True)
+                                        stderr=subprocess.STDOUT, start_new_session=True,
+                                        preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                         signal.SIG_DFL))
                 up = False
                 while time.perf_counter() - t0 < SERVER_READY_S and proc.poll() is None:
                     if _ready(check):

@@ -272,3 +272,79 @@ def test_simulate_closed_loop_counts_samples_by_the_one_rule():
     assert r.n_steps == n_samples(0.05, 0.01) == 6
     assert r.data["t_s"][-1] == pytest.approx(0.05)
     assert set(r.data["mode"]) == {1} and np.all(r.data["fallback"] == "")
+
+
+class _Told(_Fixed):
+    def __init__(self):
+        super().__init__()
+        self.overruled_with = []
+
+    def overruled(self, mode, pump_on=False):
+        self.overruled_with.append((mode, pump_on))
+
+
+class _Memory:
+    def __init__(self):
+        self.log = []
+
+    def update(self, meas, t_s=None):
+        return [] if t_s is not None else ""
+
+    def commanded(self, mode, pump_on):
+        self.log.append(("commanded", mode, pump_on))
+
+    def overruled(self, mode, pump_on):
+        self.log.append(("overruled", mode, pump_on))
+
+    def skip(self):
+        self.log.append(("skip",))
+
+    def reset(self):
+        self.log.clear()
+
+    def substitute(self, meas):
+        return meas
+
+    safe = False
+    alarms = ()
+
+
+def test_overruled_tells_what_was_told_the_command_and_nothing_after_a_safe_sample():
+    ctrl, stuck, diag = _Told(), _Memory(), _Memory()
+    loop = ControlLoop(ctrl, lambda t: 0.01 + 0 * t, n_steps=5, Ts=0.01, circuit="VC",
+                       detector=stuck, diagnosis=diag)
+    loop.start()
+    low = Measurement(0.0, 0.0, 1e5, 1e5, 1.5e5, 0.0, 0.0)
+    high = Measurement(0.0, 0.0, 1e5, 1e5, 2.1e5, 0.0, 0.0)
+    loop.overruled()                                 # nothing decided yet: nothing to tell
+    assert ctrl.overruled_with == [] and stuck.log == [] and diag.log == []
+    loop.decide(low)                                 # pre-charge: M1 with the pump on
+    loop.overruled(1, False)
+    assert ctrl.overruled_with == [(1, False)]
+    assert stuck.log[-1] == ("overruled", 1, False) and diag.log == []   # no residuals yet
+    loop.decide(high)                                # tracking: the controller's M2
+    assert diag.log == [("commanded", 2, False)]
+    loop.overruled(1, False)
+    assert ctrl.overruled_with[-1] == (1, False) and stuck.log[-1] == ("overruled", 1, False)
+    assert diag.log[-1] == ("overruled", 1, False)
+    loop.overruled(1, False)                         # told once per decision
+    assert len(ctrl.overruled_with) == 2 and len(diag.log) == 2
+    loop.safe_command(high, "overrun")               # already M1, outputs off: nothing to replace
+    n = (len(ctrl.overruled_with), len(stuck.log), len(diag.log))
+    loop.overruled(1, False)
+    assert (len(ctrl.overruled_with), len(stuck.log), len(diag.log)) == n
+    # a controller without the method (only the protocol's required part) is skipped
+    loop2 = ControlLoop(_Fixed(), lambda t: 0.01 + 0 * t, n_steps=2, Ts=0.01, circuit="DPC")
+    loop2.start()
+    loop2.decide(high)
+    loop2.overruled(1, False)
+    assert loop2.k == 1
+
+
+def test_stuck_sensor_detector_overruled_replaces_the_last_command():
+    a, b = (StuckSensorDetector("DPC", DEFAULT_PARAMS, 2) for _ in range(2))
+    for det, cmds in ((a, [(2, False), (4, False)]), (b, [(2, False), (1, False)])):
+        for m, p in cmds:
+            det.commanded(m, p)
+    a.overruled(1, False)
+    assert a._modes == b._modes

@@ -98,6 +98,9 @@ class Controller(Protocol):
     observe(meas, mode, pump_on) -> None
         Shown each command somebody else chose (the VC pre-charge, a safe
         state commanded by the rig loop), so its memory stays true.
+    overruled(mode, pump_on) -> None
+        The mode its last ``step`` returned was not applied, ``mode`` was
+        (the rig loop's safe state after an overrun, D-R12).
     warmup() -> None
         Compile or load what it needs before the loop (state unchanged).
     """
@@ -299,6 +302,10 @@ class StuckSensorDetector:
         if len(self._modes) > self.d + 2:
             self._modes.pop(0)
 
+    def overruled(self, mode: int, pump_on: bool) -> None:
+        """The command last recorded was not applied; ``mode``, ``pump_on`` were."""
+        self._modes[-1] = (int(mode), bool(pump_on))
+
 
 class HoldController:
     """A controller that commands one fixed mode (M1 unless told), for drivers that choose
@@ -395,6 +402,7 @@ class ControlLoop:
         self.k = 0
         self.precharge_steps = 0
         self._limit = 0
+        self._last = ""          # what the last decide() commanded: "precharge", "track" or ""
 
     # ------------------------------------------------------------------ API
     def warmup(self) -> None:
@@ -411,6 +419,7 @@ class ControlLoop:
             self.diagnosis.reset()
         self.k = 0
         self.precharge_steps = 0
+        self._last = ""
         if self.is_vc:
             sup = self.supervisor
             self._limit = int(round(sup.max_precharge_s / self.Ts))
@@ -494,7 +503,9 @@ class ControlLoop:
         """
         pre = self.precharge_step(meas)
         if pre is not None:
+            self._last = "precharge"
             return pre
+        self._last = ""
         if self.phase != "track":
             raise PneumpcInputError(
                 f"ControlLoop.decide called in phase {self.phase!r}; call start() first "
@@ -529,9 +540,28 @@ class ControlLoop:
         self.k = k + 1
         if self.k >= self.n_steps:
             self.phase = "done"
+        self._last = "track"
         outputs = OUTPUTS_OFF if safe else outputs_for_mode(self.circuit, mode, pump_on)
         return Command(outputs, mode, pump_on, "track", k, float(window[0]), info, reason, k == 0,
                        alarms)
+
+    def overruled(self, mode: int = 1, pump_on: bool = False) -> None:
+        """The command of the last :meth:`decide` was not applied; ``mode`` and ``pump_on``
+        were (an overrun: the rig loop discards a late decision and puts every output off,
+        SPEC 13). The controller (``overruled``, if it has it), the stuck-sensor detector and
+        the fault detector then hold the applied command in their memory of what was
+        commanded, so their delay compensation and their residuals over the next ``d``
+        samples are those of what the rig did. Nothing to do after a :meth:`safe_command`."""
+        last, self._last = self._last, ""
+        if not last:
+            return
+        f = getattr(self.controller, "overruled", None)
+        if f is not None:
+            f(mode, pump_on)
+        if self.detector is not None:
+            self.detector.overruled(mode, pump_on)
+        if last == "track" and self.diagnosis is not None:
+            self.diagnosis.overruled(mode, pump_on)
 
     def safe_command(self, meas: Measurement | None, why: str) -> Command:
         """M1 with every output off for this sample, decided by the rig (not the controller).
@@ -542,6 +572,7 @@ class ControlLoop:
         """
         k = self.k
         phase = self.phase
+        self._last = ""
         if phase == "track":
             if self._observe is not None and meas is not None:
                 self._observe(meas, 1, False)

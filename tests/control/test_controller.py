@@ -318,3 +318,39 @@ def test_observe_records_external_commands():
     assert c.last_solve.fallback == "" and c.last_solve.nodes == 0
     with pytest.raises(PneumpcInputError, match="mode"):
         c.observe(_meas(), 6)
+
+
+def _memory(c):
+    """Everything DVMPC remembers of past samples but the warm start (``_prev_seq``)."""
+    return (list(c._cmd), list(c._pump), c._coil.tolist(), c._ua.tolist(), c._ub.tolist(),
+            c._na.tolist(), c._nb.tolist(), c._acc_prev, c._p_prev.tolist(),
+            c.estimator.velocity(0.051))
+
+
+@pytest.mark.parametrize("cls,name,delay", [
+    (DVMPC3P, "PTest5", None), (DVMPC3P, "PTest5", 0), (DVMPC3V, "VTest6", None),
+    (DVMPC3V, "VTest6", 0)], ids=["DPC", "DPC-d0", "VC", "VC-d0"])
+def test_overruled_leaves_the_memory_of_an_observed_m1(cls, name, delay):
+    """An overrun (SPEC 13): step() decided, the rig applied M1 with the pumps off instead.
+    overruled() leaves every memory as observe(M1) in place of that step() would have
+    (d = 0: the coil estimate and ARX inputs the command put in force at once too), and the
+    next decisions cost the same."""
+    cfg = preset(name) if delay is None else preset(name, delay=delay)
+    a, b = cls(cfg), cls(cfg)
+    win = np.full(a.window_length, 0.09)           # far above: the controller moves
+    replaced = []
+    for k in range(8):
+        m = _meas(t=k * 0.01, y=0.05 + 0.002 * k, pa=1.5e5 + 4e3 * k, pb=1.5e5 - 2e3 * k,
+                  n_a=300.0 * k, n_b=100.0 * k)
+        if k in (3, 5):
+            replaced.append(a.step(m, win, pump_on=True))
+            a.overruled(1, False)
+            b.observe(m, 1, False)
+        else:
+            a.step(m, win, pump_on=True)
+            b.step(m, win, pump_on=True)
+            assert a.last_solve.cost == b.last_solve.cost, k
+        assert _memory(a) == _memory(b), k
+    assert any(r != 1 for r in replaced), replaced      # a real command was replaced
+    with pytest.raises(PneumpcInputError, match="mode"):
+        a.overruled(0)

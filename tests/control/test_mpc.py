@@ -26,7 +26,7 @@ from pneumpc.control.mpc import (
     pwm_schedule,
 )
 from pneumpc.control.pid import PIDConfig, PIDPWMController
-from pneumpc.errors import PneumpcConfigError
+from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.experiments.config import apply_overrides
 from pneumpc.experiments.registry import get_experiment
 from pneumpc.models import acceleration, dpa_dt, dpb_dt, friction_force, pneumatic_force
@@ -296,6 +296,25 @@ def test_controller_pushes_towards_the_setpoint_and_records_the_qp():
     assert info.solver == "mpc" and info.error_m == pytest.approx(0.03)
     c2 = MPCController(MPCConfig(), P, "DPC")
     assert c2.step(_meas(), np.full(c2.window_length, 0.0)) in (3, 4)
+
+
+def test_overruled_mode_is_what_the_delay_compensation_replays():
+    """An overrun (SPEC 13): the rig applied M1 instead of the chosen mode; the modes the
+    prediction starts from (``_past``, ``predict_start``) are then the applied ones."""
+    c = MPCController(MPCConfig(), P, "DPC")
+    win = np.full(c.window_length, 0.06)
+    chosen = c.step(_meas(), win)
+    assert chosen in (2, 5) and list(c._past)[-1] == chosen
+    c.overruled(1, False)
+    assert list(c._past)[-1] == 1
+    assert c.lookahead >= 1 and c._past.maxlen == c.lookahead
+    pid = PIDPWMController(PIDConfig(), P, "DPC")        # a law that keeps no such record
+    pid.step(_meas(), np.full(pid.window_length, 0.06))
+    before = dict(vars(pid))
+    pid.overruled(1, False)
+    assert set(vars(pid)) == set(before) and pid._n_on == before["_n_on"]
+    with pytest.raises(PneumpcInputError, match="mode"):
+        c.overruled(7)
 
 
 def test_qp_failure_gives_m1_and_is_recorded():

@@ -263,3 +263,57 @@ def test_state_layouts_do_not_overlap():
         for (a, n), (b, _) in zip(slots, slots[1:]):
             assert a + n <= b, (name, a, n, b)
         assert slots[-1][0] + slots[-1][1] <= size, name
+
+
+@pytest.mark.parametrize("circuit", ["DPC", "VC"])
+def test_overruled_equals_having_recorded_the_applied_command(circuit):
+    """An overrun (SPEC 13): the detector was told the decided mode, the rig applied M1 with
+    the pumps off. ``overruled`` then equals having been told M1 (residuals, statistics and
+    every state array, bit for bit), on both backends, over a recorded rig log."""
+    from pneumpc.diagnosis.residuals import _meas_rows
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.campaign import REFERENCE
+    from pneumpc.signals import Measurement
+
+    rows = list(csv.DictReader((Path(__file__).parent / "data" / "modbus_baseline_DPC.csv").open()))
+    s = {k: np.array([float(r[k]) if r[k] != "" else math.nan for r in rows]) for k in rows[0]}
+    if circuit == "VC":                      # the same readings, a tank at 5 bar, the pump's
+        s["pt_Pa"] = np.full(s["y_m"].size, 5.0e5)
+        s["pump_on"] = (np.arange(s["y_m"].size) % 7 == 0).astype(float)
+    y, pa, pb, pt, na, nb, mode, pump = _meas_rows(s)
+    over: list[int] = []                     # up to 5 overruns, 30 samples apart at least
+    for k in np.flatnonzero((mode != 1) | (pump != 0)).tolist():
+        if k >= 30 and (not over or k - over[-1] >= 30) and len(over) < 5:
+            over.append(k)
+    assert len(over) >= 3, over
+    params = get_experiment(REFERENCE[circuit]).params
+    runs = {}
+    for bk in ("numba", "python"):
+        for how in ("overruled", "told M1"):
+            det = FaultDetector(circuit, params, backend=bk)
+            z = []
+            for k in range(y.size):
+                det.update(Measurement(k * det.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k]))
+                if k in over and how == "told M1":
+                    det.commanded(1, False)
+                else:
+                    det.commanded(int(mode[k]), bool(pump[k]))
+                    if k in over:
+                        det.overruled(1, False)
+                z.append(det.z.copy())
+            runs[bk, how] = (np.array(z), np.array(_state(det)), _internals(det),
+                             [a.to_dict() for a in det.alarms])
+    for bk in ("numba", "python"):
+        a, b = runs[bk, "overruled"], runs[bk, "told M1"]
+        assert np.array_equal(a[0], b[0], equal_nan=True), bk
+        assert np.array_equal(a[1], b[1], equal_nan=True) and a[2:] == b[2:], bk
+    a, b = runs["numba", "overruled"], runs["python", "overruled"]
+    assert np.array_equal(a[0], b[0], equal_nan=True) and a[3] == b[3]
+    # and the replaced commands mattered: being told the decided modes gives other residuals
+    det = FaultDetector(circuit, params)
+    z = []
+    for k in range(y.size):
+        det.update(Measurement(k * det.Ts, y[k], pa[k], pb[k], pt[k], na[k], nb[k]))
+        det.commanded(int(mode[k]), bool(pump[k]))
+        z.append(det.z.copy())
+    assert not np.array_equal(np.array(z), runs["numba", "overruled"][0], equal_nan=True)

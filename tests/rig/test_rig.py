@@ -278,7 +278,10 @@ def test_ctrl_c_turns_the_outputs_off_at_once_and_keeps_the_data(tmp_path):
     proc = subprocess.Popen([os.path.join(os.path.dirname(PY), "pneumpc"), "rig", "run",
                              "PTest5-Nm5", "--io", f"modbus://127.0.0.1:{srv.port}", "--out",
                              str(out), "--duration", "6"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # Ctrl-C must reach it even when the suite was started as a
+                            # background job, whose children inherit SIGINT ignored
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         c = client(srv.port)
         t0 = time.perf_counter()
@@ -370,3 +373,41 @@ def test_rig_loop_is_the_class_behind_run_on_rig(tmp_path):
     for c in ("y_m", "pa_Pa", "mode", "e_system_J"):
         assert np.array_equal(r.result.data[c], b.result.data[c]), c
     assert r.metrics["loop"]["samples"] == 21 and r.metrics["fingerprint"] == b.metrics["fingerprint"]
+
+
+def test_an_overrun_tells_the_controller_and_the_detectors_the_discarded_command(tmp_path):
+    """SPEC 13: a decision that misses its deadline is discarded and every output goes off;
+    the controller and both detectors are told (ControlLoop.overruled), once, at that sample."""
+    from pneumpc.rig.runner import RigLoop
+
+    io = SimIO("DPC", DPC.params, DPC.plant, seed=DPC.seed)
+    rl = RigLoop(DPC, io, tmp_path / "a", duration_s=0.4, realtime=True, figures=False)
+    ctrl, diag, stuck = rl.controller, rl.diagnosis, rl.loop.detector
+    told: list[tuple[str, int, int, bool]] = []
+    step = ctrl.step
+
+    def slow_step(meas, window, pump_on=False):
+        mode = step(meas, window, pump_on)
+        if rl.loop.k == 20:
+            time.sleep(0.025)                 # this decision finishes after the next deadline
+        return mode
+
+    def spy(name, f):
+        def g(mode, pump_on=False):
+            told.append((name, rl.loop.k, mode, pump_on))
+            f(mode, pump_on)
+        return g
+
+    ctrl.step = slow_step
+    ctrl.overruled = spy("controller", ctrl.overruled)
+    diag.overruled = spy("diagnosis", diag.overruled)
+    stuck.overruled = spy("stuck", stuck.overruled)
+    r = rl.run()
+    over = np.flatnonzero(np.asarray(r.result.data["overrun"]) == 1)
+    assert 20 in over, over
+    # the three memories hold M1 with the pumps off for that sample (loop.k is then 21)
+    assert [t for t in told if t[1] == 21] == [
+        ("controller", 21, 1, False), ("stuck", 21, 1, False), ("diagnosis", 21, 1, False)], told
+    # any other overrun of the machine's is told the same way, and only an overrun is
+    assert len(told) % 3 == 0 and {t[2:] for t in told} == {(1, False)}, told
+    assert {t[1] - 1 for t in told} <= set(over.tolist()), (told, over)

@@ -264,9 +264,21 @@ class BaselineController:
             self.estimator.accept(y)
             self._v_prev = v
 
+    def overruled(self, mode: int, pump_on: bool = False) -> None:
+        """The mode :meth:`step` last returned was not applied; ``mode`` (1..5) was (the rig
+        loop's safe state after an overrun, SPEC 13). The law's record of the modes it
+        commanded, if it keeps one (the MPC's delay compensation), then holds ``mode``."""
+        if not (is_int(mode) and 1 <= int(mode) <= 5):
+            raise PneumpcInputError(f"mode = {mode!r} must be an integer 1..5")
+        self._on_overruled(int(mode))
+
     # ------------------------------------------------------------ internals
     def _reset_law(self) -> None:
         raise NotImplementedError
+
+    def _on_overruled(self, mode: int) -> None:
+        """The law's reaction to its last mode being replaced by ``mode`` (default: nothing;
+        SMC and PID-PWM keep no record of the modes they commanded)."""
 
     def _on_fallback(self) -> None:
         """The law's reaction to a rejected sample (default: nothing)."""

@@ -158,6 +158,7 @@ class DVMPCController:
         self._nb = np.zeros(L.NA_MAX)
         self._acc_prev = 0.0
         self._coil = np.zeros(4)
+        self._coil_before = self._coil           # the estimate before the last sample's update
         # ARX inputs in force at indices -1, -2, ... (most recent first) [RPM]
         self._ua = np.zeros(L.UH_MAX)
         self._ub = np.zeros(L.UH_MAX)
@@ -253,6 +254,25 @@ class DVMPCController:
         sp = 1.0 if (pump_on and self._circuit_code == L.VC) else 0.0
         x0 = None if self._check(meas) else self._state(meas, sp)
         self._remember(meas, x0, mode_idx, sp, None)
+
+    def overruled(self, mode: int, pump_on: bool = False) -> None:
+        """The mode :meth:`step` last returned was not applied; ``mode`` (1..5) and
+        ``pump_on`` were (the rig loop's safe state after an overrun, SPEC 13).
+
+        The commanded history then holds them (with ``d = 0`` also the coil-power estimate and
+        the ARX inputs, which that command put in force at once), as if :meth:`observe` had
+        been called instead of :meth:`step`. :attr:`last_solve` (what was decided) and the
+        warm start of the next solve are kept.
+        """
+        if _is_int(mode) and 1 <= int(mode) <= 5:
+            mode_idx = int(mode) - 1
+        else:
+            raise PneumpcInputError(f"mode = {mode!r} must be an integer 1..5")
+        sp = 1.0 if (pump_on and self._circuit_code == L.VC) else 0.0
+        self._cmd[-1] = mode_idx
+        self._pump[-1] = sp
+        if self.d == 0:
+            self._in_force(mode_idx, sp)
 
     def warmup(self) -> None:
         """Compile (or load from cache) and run the solver once; state is unchanged."""
@@ -363,17 +383,11 @@ class DVMPCController:
         # mode in force on [t_k, t_k+1]: committed d samples ago (or the new one if d = 0)
         in_force = self._cmd[len(self._cmd) - self.d] if self.d > 0 else mode_idx
         pump_in_force = self._pump[len(self._pump) - self.d] if self.d > 0 else sp
-        dec = self.params.valves.coil_decay
-        self._coil = dec * self._coil + (1.0 - dec) * self._coil_P * L.MODE_TABLE[in_force, :4]
+        self._coil_before = self._coil
         # what is in force on [t_k, t_k+1] becomes index -1 of the next sample's ARX history
         self._ua[1:] = self._ua[:-1]
         self._ub[1:] = self._ub[:-1]
-        if self._circuit_code == L.DPC:
-            self._ua[0] = self._setpoint_a * L.MODE_TABLE[in_force, L.T_PUMPA]
-            self._ub[0] = self._setpoint_b * L.MODE_TABLE[in_force, L.T_PUMPB]
-        else:
-            self._ua[0] = self._setpoint_a * pump_in_force
-            self._ub[0] = 0.0
+        self._in_force(in_force, pump_in_force)
         self._cmd.append(mode_idx)
         self._pump.append(sp)
         self._p_prev = np.array([_num(getattr(meas, f, math.nan)) for f in ("pa", "pb", "pt")],
@@ -392,6 +406,19 @@ class DVMPCController:
             self.estimator.reject(getattr(meas, "y", math.nan))
         if seq is not None:
             self._prev_seq = np.asarray(seq, dtype=np.int64).copy()
+
+    def _in_force(self, in_force: int, pump_in_force: float) -> None:
+        """The coil-power estimate and the ARX inputs at index -1 for the mode (index) and VC
+        pump switch in force on [t_k, t_k+1] (``_coil_before``: the estimate at t_k)."""
+        dec = self.params.valves.coil_decay
+        self._coil = (dec * self._coil_before
+                      + (1.0 - dec) * self._coil_P * L.MODE_TABLE[in_force, :4])
+        if self._circuit_code == L.DPC:
+            self._ua[0] = self._setpoint_a * L.MODE_TABLE[in_force, L.T_PUMPA]
+            self._ub[0] = self._setpoint_b * L.MODE_TABLE[in_force, L.T_PUMPB]
+        else:
+            self._ua[0] = self._setpoint_a * pump_in_force
+            self._ub[0] = 0.0
 
 
 def _is_int(v: object) -> bool:

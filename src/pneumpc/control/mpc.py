@@ -722,6 +722,10 @@ class MPCController(BaselineController):
         super().observe(meas, mode, pump_on)
         self._past.append(int(mode))
 
+    def _on_overruled(self, mode: int) -> None:
+        # the delay compensation (predict_start) replays what was applied, not what was chosen
+        self._past[-1] = mode
+
     def predict_start(self, model: LinearModel) -> np.ndarray:
         """Deviation of the state after the actuation delay [SI]: the linear model driven by
         the modes already commanded in the last ``lookahead`` samples."""

@@ -346,6 +346,11 @@ class _PythonFaultDetector:
         """Record the command applied at this sample (after :meth:`update`)."""
         self.gen.commanded(mode, pump_on)
 
+    def overruled(self, mode: int, pump_on: bool) -> None:
+        """The command last recorded was not applied; ``mode``, ``pump_on`` were (the rig
+        loop's safe state after an overrun, SPEC 13)."""
+        self.gen.overruled(mode, pump_on)
+
     def _cusum(self, i: int, c: str, zi: float, t: float) -> list[Alarm]:
         """One step of channel ``i``'s two-sided CUSUM; the alarm it raises, isolated."""
         out: list[Alarm] = []

@@ -251,6 +251,15 @@ class _PythonResidualGenerator:
             self._u[p].append(self.arx[p][3] * self._pump_on(p, (m, sp)))
         self.k += 1
 
+    def overruled(self, mode: int, pump_on: bool) -> None:
+        """The command last recorded (:meth:`commanded`) was not applied; ``mode`` and
+        ``pump_on`` were (the rig loop's safe state after an overrun): it replaces it."""
+        m = int(mode) - 1
+        sp = 1 if (pump_on and self.code == L.VC) else 0
+        self._cmd[-1] = (m, sp)
+        for p in range(2):
+            self._u[p][-1] = self.arx[p][3] * self._pump_on(p, (m, sp))
+
     def skip(self, mode: int = 1, pump_on: bool = False) -> None:
         """A sample without a judged reading (a safe sample of the rig loop): the command is
         recorded, and the next reading has no previous one to be compared with."""
@@ -455,6 +464,19 @@ class ResidualGenerator:
         self._head = h = (h + 1) % H
         I[K.I_HEAD] = h
         self.k += 1
+
+    def overruled(self, mode: int, pump_on: bool) -> None:
+        """The command last recorded (:meth:`commanded`) was not applied; ``mode`` and
+        ``pump_on`` were (the rig loop's safe state after an overrun): it replaces it."""
+        m = int(mode) - 1
+        sp = 1 if (pump_on and self.code == L.VC) else 0
+        H = self._hist
+        h = (self._head - 1) % H
+        I, F, u = self._I, self._F, self._utab
+        I[K.I_CMD + h] = m
+        I[K.I_CMD + H + h] = sp
+        F[K.F_U + h] = u[0][m][sp]
+        F[K.F_U + H + h] = u[1][m][sp]
 
     def skip(self, mode: int = 1, pump_on: bool = False) -> None:
         """A sample without a judged reading (a safe sample of the rig loop): the command is

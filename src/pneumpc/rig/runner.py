@@ -13,8 +13,9 @@ deadline ``t_0 + k Ts``: coarse sleep, then spin for the last stretch):
 An I/O error gives the safe state for that sample (M1, every output off,
 shown to the controller) and a reconnection attempt at the next deadline; a
 decision that finished after the next deadline (an **overrun**) is
-discarded, the missed samples are recorded as safe samples and the outputs
-go off. A sample without a reading repeats the last reading in the record
+discarded (the controller and the detectors are told so:
+:meth:`~pneumpc.loop.ControlLoop.overruled`), the missed samples are
+recorded as safe samples and the outputs go off. A sample without a reading repeats the last reading in the record
 (sample and hold) and says why in ``fallback``. Both are counted and their reasons recorded (``fallback``). Garbage
 collection is frozen during the loop; real-time scheduling (SCHED_FIFO) is
 used only if the OS allows it. Ctrl-C (or SIGTERM) writes every output off
@@ -574,7 +575,9 @@ class RigLoop:
             t_done = time.perf_counter()
             self._tracking_started(cmd)
             if realtime and t_done > deadline + Ts:
-                # the decision missed its deadline: safe outputs, missed samples recorded as safe
+                # the decision missed its deadline: safe outputs, missed samples recorded as safe;
+                # the controller and the detectors are told the discarded command was not applied
+                loop.overruled(1, False)
                 if cmd.phase == "track":
                     self._record(cmd, reading, period, t_done - t_io, io_s, True)
                 missed = int((t_done - deadline) // Ts)
