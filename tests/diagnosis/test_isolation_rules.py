@@ -243,3 +243,36 @@ def test_a_valve_alarm_waits_until_its_two_hypotheses_separate(monkeypatch):
     old = [first(bk) for bk in ("numba", "python")]
     assert old[0] == old[1]
     assert old[0][:2] == [(1.67, "stuck-closed", "CV1"), (1.7, "stuck-open", "EV1")], old[0]
+
+
+def test_an_alarm_still_waiting_when_the_run_ends_is_raised_not_lost():
+    """D-DG11: the log above cut one sample after the crossing at 1.67 s, when the two valve
+    hypotheses have not yet separated: the replay's end (``finish``) raises the waiting alarm
+    with D-DG6's rule, at the last sample, on both backends; without ``finish`` it waits."""
+    import csv
+    from pathlib import Path
+
+    from pneumpc.diagnosis import FaultDetector
+    from pneumpc.experiments.registry import get_experiment
+    from pneumpc.rig.campaign import REFERENCE
+    from pneumpc.signals import Measurement
+
+    f = Path(__file__).parent / "data" / "modbus_stuck_open_EV1_vented_DPC.csv"
+    rows = list(csv.DictReader(f.open()))
+    s = {k: np.array([float(r[k]) if r[k] != "" else math.nan for r in rows]) for k in rows[0]}
+    ts = np.round((s["rig_k"] - s["rig_k"][0]) * TS, 9)
+    n = int(np.flatnonzero(ts >= 1.68 - 1e-9)[0]) + 1          # rows up to 1.68 s
+    cut = {k: v[:n] for k, v in s.items()}
+    params = get_experiment(REFERENCE["DPC"]).params
+    for bk in ("numba", "python"):
+        al = replay_alarms("DPC", cut, params=params, t_s=ts[:n], clock=True, backend=bk)
+        assert [(round(a.t_s, 6), a.kind, a.target) for a in al] == [
+            (1.68, "stuck-closed", "CV1")], (bk, al)
+        det = FaultDetector("DPC", params, backend=bk)
+        for k in range(n):
+            det.update(Measurement(float(ts[k]), s["y_m"][k], s["pa_Pa"][k], s["pb_Pa"][k],
+                                   math.nan, s["n_a_rpm"][k], s["n_b_rpm"][k]), float(ts[k]))
+            det.commanded(int(s["mode"][k]), bool(s["pump_on"][k]))
+        assert det.alarms == []                                  # waiting
+        assert [a.target for a in det.finish(float(ts[n - 1]))] == ["CV1"]
+        assert det.finish(float(ts[n - 1])) == [] and len(det.alarms) == 1

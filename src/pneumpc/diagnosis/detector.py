@@ -505,11 +505,29 @@ class _PythonFaultDetector:
                         w.e0 += ((mr - hold) / sc) ** 2
                         w.e1 += ((mr - (chg + exh - hold)) / sc) ** 2
                 if abs(w.e0 - w.e1) > h or k - w.k >= ISOLATION_WAIT:
-                    self._wait[i][s] = None
-                    self._n_waiting -= 1
-                    kind, target = isolate(c, 1 if s == 0 else -1, w.context, self.circuit,
-                                           other_valve=bool(w.e0 - w.e1 > h), **w.kw)
-                    out += self._raise(t, kind, target, c, w.stat, "cusum")
+                    out += self._resolve(t, i, s, c)
+        return out
+
+    def _resolve(self, t: float, i: int, s: int, c: str) -> list[Alarm]:
+        """Raise the waiting alarm of channel ``i``, sign ``s`` at ``t`` [s]: "both open"
+        names the valve if it leads by ``h`` (D-DG6), else the table's default."""
+        w = self._wait[i][s]
+        assert w is not None
+        self._wait[i][s] = None
+        self._n_waiting -= 1
+        kind, target = isolate(c, 1 if s == 0 else -1, w.context, self.circuit,
+                               other_valve=bool(w.e0 - w.e1 > self._h[i]), **w.kw)
+        return self._raise(t, kind, target, c, w.stat, "cusum")
+
+    def finish(self, t_s: float) -> list[Alarm]:
+        """The run is over at ``t_s`` [s]: every alarm still waiting for its valve's
+        isolation (D-DG11) is raised now, by D-DG6's rule, so that none is lost. Returns them
+        (they are in :attr:`alarms` too)."""
+        out: list[Alarm] = []
+        for i, c in _CHAMBER_CHANNELS:
+            for s in (0, 1):
+                if self._wait[i][s] is not None:
+                    out += self._resolve(float(t_s), i, s, c)
         return out
 
     def _action(self, kind: str, target: str) -> str:
@@ -691,6 +709,8 @@ def replay_alarms(circuit: str, series: Mapping[str, np.ndarray], *, params: Any
         m = Measurement(tk, y[k], pa[k], pb[k], pt[k], na[k], nb[k])
         det.update(m, None if ts is None else float(ts[k]))
         det.commanded(int(mode[k]), bool(pump[k]))
+    if y.size:
+        det.finish((y.size - 1) * det.Ts if ts is None else float(ts[-1]))
     return det.alarms
 
 

@@ -667,6 +667,9 @@ class RigLoop:
             sys.setswitchinterval(old_switch)
             gc.enable()
             gc.unfreeze()
+        if self.diagnosis is not None and loop.k > 0:
+            # an alarm still waiting for its valve's isolation (D-DG11) is not lost at the end
+            self.diagnosis.finish(round((loop.k - 1) * self.Ts, 9))
         events = list(io.events()) if hasattr(io, "events") else []
         reconnects = int(getattr(io, "reconnects", 0))
         io.close()
