@@ -19,7 +19,7 @@ from pneumpc.cli import main
 from pneumpc.errors import PneumpcConfigError, PneumpcInputError
 from pneumpc.experiments.config import apply_overrides, load_config_file
 from pneumpc.experiments.registry import get_experiment
-from pneumpc.ident.twin import fit_twin, read_log, replay
+from pneumpc.ident.twin import fit_twin, noise_floor, read_log, replay
 from pneumpc.params import load_params
 
 from ._twin_logs import HIDDEN, KEYS, NOISE_OFF, _check_recovered, _log, dpc_log  # noqa: F401 (fixture)
@@ -50,6 +50,29 @@ def test_dpc_three_keys_within_5_percent(dpc_log):
     assert set(j["fitted"]) == set(HIDDEN) and set(j["uncertainty"]) == set(HIDDEN)
     assert set(j["residuals"]) == {"y_m", "v_m_s", "pa_Pa", "pb_Pa"}
     assert j["position_residual"] == "increment" and not j["residuals"]["y_m"]["fitted"]
+    # what is left is the sensor noise the log shows (its estimate: an upper bound, D-I16)
+    for ch in ("pa_Pa", "pb_Pa"):
+        r = j["residuals"][ch]
+        assert 100.0 <= r["noise"] <= 160.0 and r["rms_over_noise"] < 1.2, (ch, r)
+    assert not fit.warnings, fit.warnings
+
+
+def test_noise_floor_reads_white_noise_under_a_smooth_signal():
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) * 0.01
+    smooth = 2e5 + 5e4 * np.sin(2 * np.pi * 0.5 * t)
+    assert noise_floor(smooth + rng.normal(0.0, 100.0, t.size)) == pytest.approx(100.0, rel=0.1)
+    assert noise_floor(np.full(50, 1.0e5)) == 0.0                    # noise-free or quantised
+    assert np.isnan(noise_floor([1.0, np.nan]))
+
+
+def test_a_fit_that_leaves_far_more_than_the_noise_is_warned_about(dpc_log):
+    """Only the mass fitted on the hidden rig (friction and dead volume left at the defaults):
+    the pressures' residual is many times the log's sensor noise, and the fit says so."""
+    fit = fit_twin(dpc_log, "DPC", "params.geometry.M")
+    r = fit.residuals["pa_Pa"]
+    assert r["rms_over_noise"] > 10.0, r
+    assert any("times the log's own sensor noise" in w for w in fit.warnings), fit.warnings
 
 
 def test_noisy_log(tmp_path):
@@ -57,6 +80,9 @@ def test_noisy_log(tmp_path):
     log = _log("PTest5-Nm5", {"plant.noise_p": 300.0, "plant.noise_y": 2e-6, "seed": 5})
     fit = fit_twin(log, "DPC", KEYS)
     _check_recovered(fit, 0.05)
+    for ch in ("pa_Pa", "pb_Pa"):                  # the log's own noise, the fit's residual
+        r = fit.residuals[ch]
+        assert 300.0 <= r["noise"] <= 400.0 and r["rms_over_noise"] < 1.2, (ch, r)
 
 
 @pytest.fixture(scope="module")

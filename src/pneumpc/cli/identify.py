@@ -300,6 +300,10 @@ def twin_cmd(log: Path, circuit: str, fit_keys: str, out: Path, config_file: Pat
         f"{ch} {r['rms_start']:.3g} -> {r['rms']:.3g} {r['unit']}" + ("" if r["fitted"] else " (not fitted)")
         for ch, r in fit.residuals.items())
         + f"; {fit.replays} replays, {fit.elapsed_s:.1f} s")
+    noise = [f"{ch} {r['rms_over_noise']:.2g}x ({r['noise']:.3g} Pa)" for ch, r in fit.residuals.items()
+             if r["fitted"] and math.isfinite(r.get("rms_over_noise", math.nan))]
+    if noise:
+        click.echo("fitted residual over the log's sensor noise: " + ", ".join(noise))
     if fit.circuit == "VC":
         click.echo(f"pre-charge: {fit.precharge['source']}")
     j = fit.to_dict()

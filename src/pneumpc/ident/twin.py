@@ -59,7 +59,7 @@ from pneumpc.errors import PneumpcConfigError, PneumpcInputError, SimulationErro
 from pneumpc.ident._data import as_frame, columns, sample_period
 from pneumpc.loop import ControlLoop, HoldController
 
-__all__ = ["TwinFit", "fit_twin", "read_log", "replay", "DEFAULT_BOUNDS", "DEFAULT_SCALES",
+__all__ = ["TwinFit", "fit_twin", "read_log", "replay", "noise_floor", "DEFAULT_BOUNDS", "DEFAULT_SCALES",
            "POSITION_RESIDUAL", "twin_channels", "cost_channels", "log_columns"]
 
 #: residual scale of each channel [m, m/s or Pa]
@@ -113,6 +113,22 @@ def _scaled(rep: Mapping[str, np.ndarray], log: Mapping[str, np.ndarray], ch: st
     else:
         r = (np.asarray(rep[ch]) - np.asarray(log[ch])) / sc[ch]
     return r if w is None else r * w[: r.size]
+
+
+def noise_floor(x: Any) -> float:
+    """A logged channel's white measurement noise [its unit], estimated from the log alone: the
+    median absolute deviation of its second differences, scaled to a standard deviation for
+    Gaussian noise (x 1.4826) and divided by sqrt(6) (a second difference of white noise has
+    6 times its variance). The median keeps the signal's own curvature, large only around the
+    switches, out; some stays in (on the simulated logs of the tests, 100 Pa of noise reads as
+    about 130 Pa), so it is an upper bound rather than an estimate. 0 for a quantised or
+    noise-free channel, NaN for fewer than 3 finite values."""
+    v = np.asarray(x, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size < 3:
+        return math.nan
+    d2 = v[2:] - 2.0 * v[1:-1] + v[:-2]
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
 def log_columns(circuit: str) -> tuple[str, ...]:
@@ -371,6 +387,9 @@ def fed_commands(log: Mapping[str, np.ndarray], circuit: str,
 #: a channel's fitted RMS residual this much (relative) above the start's is warned about; the
 #: whole fit is warned about when its cost is not below the start's at all
 CHANNEL_WORSE = 0.01
+#: a pressure channel whose fitted RMS residual is this many times its log's own sensor noise
+#: (:func:`noise_floor`) is warned about: the model leaves most of what the log shows unexplained
+NOISE_RATIO_WARN = 10.0
 #: at most this many rounds of (late commands at the fit, fit again) in identify twin
 LATE_ROUNDS = 6
 #: latencies (of ``latency_range``, best first at the start values) given a short fit each: all
@@ -969,9 +988,20 @@ def fit_twin(
         res[ch] = {"rms_start": float(np.sqrt(np.mean(d0 ** 2))), "max_start": float(np.max(np.abs(d0))),
                    "rms": float(np.sqrt(np.mean(d1 ** 2))), "max": float(np.max(np.abs(d1))),
                    "unit": _UNITS.get(ch, "Pa"), "scale": sc[ch], "fitted": ch in chans}
+        if ch.endswith("_Pa"):
+            # the log's own sensor noise: what a perfect model would still leave (D-I16)
+            nf = noise_floor(np.asarray(log[ch])[sel])
+            res[ch]["noise"] = nf
+            res[ch]["rms_over_noise"] = res[ch]["rms"] / nf if nf > 0 else math.nan
         if ch in chans and res[ch]["rms"] > (1.0 + CHANNEL_WORSE) * res[ch]["rms_start"]:
             warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} {res[ch]['unit']} is "
                             f"worse than the start's {res[ch]['rms_start']:.3g}")
+        ratio = res[ch].get("rms_over_noise", math.nan)
+        if ch in chans and ratio > NOISE_RATIO_WARN:
+            warnings.append(f"{ch}: the fitted RMS residual {res[ch]['rms']:.3g} Pa is {ratio:.0f} times "
+                            f"the log's own sensor noise ({res[ch]['noise']:.3g} Pa): the fitted twin "
+                            f"leaves most of what the log shows unexplained (a key not fitted, the "
+                            f"latency, a fault); check the fit before using it")
     n_off = int(np.sum(log["compare"] == 0))
     if n_off > 0.25 * log["t_s"].size:
         warnings.append(f"{n_off} of {log['t_s'].size} rows were not compared: the rig's counter rig_k "
