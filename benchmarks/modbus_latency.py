@@ -108,6 +108,8 @@ def one_run(folder: Path) -> dict[str, Any]:
                      "max_rel_error": max(abs(f.fitted[k] / f.start[k] - 1.0) for k in KEYS),
                      "d_hw": f.latency["value"], "late_commands": f.latency.get("late_commands"),
                      "switches": f.latency.get("switches"), "cost": 2.0 * f.cost,
+                     "rms_over_noise": {ch: f.residuals[ch].get("rms_over_noise")
+                                        for ch in ("pa_Pa", "pb_Pa")},
                      "warnings": f.warnings, "elapsed_s": f.elapsed_s}
     return res
 

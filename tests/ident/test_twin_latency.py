@@ -230,3 +230,18 @@ def test_a_fit_that_is_not_better_than_its_start_warns():
     fit = fit_twin(quiet, "DPC", "params.geometry.M", latency=3, max_nfev=5,
                    bounds={"params.geometry.M": (0.99 * m0, 1.01 * m0)})
     assert fit.warnings and "not better than the start" in fit.warnings[0]
+
+
+def test_a_log_read_at_the_edge_of_the_rigs_tick_is_warned_about():
+    """A `rig run --io modbus` log of a nominal rig (the latency benchmark, 2026-12-18) whose
+    loop read the rig at the edge of its tick: 41 clock slips (82 of 401 rows, 20 %, left out)
+    and commands acting at mixed latencies (55 switches at 3 samples, 6 at 4). The fit cannot
+    be trusted there (V_a0 came out 20 % off) and says so."""
+    from pathlib import Path
+
+    df = pd.read_csv(Path(__file__).parent / "data" / "modbus_tick_edge_DPC.csv")
+    fit = fit_twin(df, "DPC", KEYS)
+    j = fit.to_dict()
+    assert j["rows_not_compared"] == 82 and len(j["clock_slip_rows"]) > 0
+    assert any("rows were not compared" in w and "may then be several percent off" in w
+               for w in fit.warnings), fit.warnings

@@ -387,6 +387,11 @@ def fed_commands(log: Mapping[str, np.ndarray], circuit: str,
 #: a channel's fitted RMS residual this much (relative) above the start's is warned about; the
 #: whole fit is warned about when its cost is not below the start's at all
 CHANNEL_WORSE = 0.01
+#: more than this fraction of a log's rows left out by clock slips of ``rig_k`` is warned about.
+#: Modbus logs with 0-2 % fitted within 0.4 %, one with 15.5 % within 0.12 % (and the tests'
+#: synthetic one with 12 % within 5 %); with 20 % and 34 % (a loop reading at the edge of the
+#: rig's tick, where the latency is mixed too) two benchmark runs fitted V_a0 20 % and 2.6 % off
+SLIP_WARN_FRACTION = 0.15
 #: a pressure channel whose fitted RMS residual is this many times its log's own sensor noise
 #: (:func:`noise_floor`) is warned about: the model leaves most of what the log shows unexplained
 NOISE_RATIO_WARN = 10.0
@@ -1003,10 +1008,12 @@ def fit_twin(
                             f"leaves most of what the log shows unexplained (a key not fitted, the "
                             f"latency, a fault); check the fit before using it")
     n_off = int(np.sum(log["compare"] == 0))
-    if n_off > 0.25 * log["t_s"].size:
+    if n_off > SLIP_WARN_FRACTION * log["t_s"].size:
         warnings.append(f"{n_off} of {log['t_s'].size} rows were not compared: the rig's counter rig_k "
                         f"slipped at {log['slip_rows'].size} rows (readings taken on the other side of a "
-                        f"rig tick); the fit rests on the rest -- record on a less loaded machine")
+                        f"rig tick: the loop read the rig at the edge of its sample); the keys and the "
+                        f"late commands may then be several percent off -- record again (a less loaded "
+                        f"machine, or another start, moves the loop's phase)")
     fit_cost = _cost(fit_rep, log, chans, sc)
     if not fit_cost < start_cost:
         warnings.insert(0, f"the fitted residual (cost {fit_cost:.4g}) is not better than the start's "
