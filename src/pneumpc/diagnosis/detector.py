@@ -13,7 +13,10 @@
 3. **isolation** from the pattern (docs/diagnosis.md, the table in
    :func:`isolate`): which channel, which sign, and what the command in force
    asked of that chamber (charge, exhaust, hold), the motor residual beside a
-   chamber's, the size of a chamber's loss against its exhaust valve's flow;
+   chamber's, the size of a chamber's loss against its exhaust valve's flow; a
+   valve alarm whose two valve hypotheses have not separated waits for them,
+   at most :data:`ISOLATION_WAIT` samples (D-DG11; :meth:`FaultDetector.finish`
+   raises one still waiting when the run ends);
 4. **reaction** per kind (:data:`DEFAULT_REACTIONS`, configurable):
    ``alarm`` (record it), ``degrade`` (a failed pressure or speed sensor is
    replaced by the model's estimate for the rest of the run) or ``safe``
