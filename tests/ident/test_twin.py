@@ -246,3 +246,18 @@ def test_absolute_position_residual_still_fits(dpc_log):
     _check_recovered(fit, 0.05)
     assert fit.position == "absolute" and fit.residuals["y_m"]["fitted"]
     assert not fit.residuals["v_m_s"]["fitted"]
+
+
+def test_a_log_without_motion_says_the_mass_is_unknown_not_known_exactly():
+    """Every valve closed for 1 s at rest: the replay matches the log whatever the mass, so the
+    fit cannot tell it (uncertainty inf, not the pseudo-inverse's 0), and a residual of 0 at
+    the start and at the end is no reason to warn."""
+    import pandas as pd
+
+    n = 100
+    p0 = 101325.0
+    df = pd.DataFrame({"t_s": np.arange(n) * 0.01, "y_m": np.full(n, 0.05), "pa_Pa": np.full(n, p0),
+                       "pb_Pa": np.full(n, p0), "mode": np.ones(n, dtype=int)})
+    fit = fit_twin(df, "DPC", "params.geometry.M", latency="config", latency_jitter=False)
+    assert fit.cost == 0.0 and fit.std["params.geometry.M"] == np.inf
+    assert not fit.warnings, fit.warnings

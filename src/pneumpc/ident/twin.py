@@ -984,6 +984,9 @@ def fit_twin(
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * typ
     except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite J
         std = np.full(n, math.nan)
+    # a key the residual does not depend on at all (a log without motion, for the mass) is not
+    # known to +- 0 (what the pseudo-inverse gives it) but not at all
+    std = np.where(np.any(jac != 0.0, axis=0), std, math.inf) if jac.ndim == 2 else std
     res = {}
     warnings: list[str] = []
     for ch in ("y_m", "v_m_s") + twin_channels(c)[1:]:
@@ -1015,7 +1018,7 @@ def fit_twin(
                         f"late commands may then be several percent off -- record again (a less loaded "
                         f"machine, or another start, moves the loop's phase)")
     fit_cost = _cost(fit_rep, log, chans, sc)
-    if not fit_cost < start_cost:
+    if not fit_cost < start_cost and fit_cost > 0.0:     # (0 and 0: the log replayed exactly)
         warnings.insert(0, f"the fitted residual (cost {fit_cost:.4g}) is not better than the start's "
                            f"({start_cost:.4g}): the model may lack what the log shows (latency, "
                            f"a key not fitted); check the log and the --fit keys")
